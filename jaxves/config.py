@@ -1,0 +1,98 @@
+"""Physical and numerical parameters as immutable pytrees (DESIGN.md section 4).
+
+Physics holds what a user sweeps or differentiates (array leaves); Numerics
+holds what changes the compiled program (static fields).
+"""
+from __future__ import annotations
+
+import equinox as eqx
+import jax.numpy as jnp
+
+from ._checks import check_range, is_concrete
+
+SCHEMES = ("sbdf1", "sbdf2")
+
+
+class Physics(eqx.Module):
+    """Dimensionless parameters of the seed model (Sec. II of the seed paper).
+
+    nu: reduced volume 3 sqrt(4 pi) V / A^(3/2), in (0, 1).
+    chi: bending rigidity C_m kappa_b / (sigma_e mu_e a^2) (= 1/t_b), > 0.
+    beta: field strength a C_m eps_e eps0 E0^2 / (sigma_e mu_e) (= 1/t_h), >= 0.
+    sigma_r: conductivity ratio sigma_i / sigma_e, > 0.
+    lam: viscosity ratio mu_i / mu_e, > 0.
+    eps_r: permittivity ratio eps_i / eps_e, > 0.
+    conductance: membrane conductance g in d phi_m/dt = E_n,out - g phi_m, >= 0.
+    """
+
+    nu: float = 0.9
+    chi: float = 0.01
+    beta: float = 2.0
+    sigma_r: float = 0.1
+    lam: float = 1.0
+    eps_r: float = 1.0
+    conductance: float = 0.0
+
+    def __check_init__(self):
+        check_range("nu", self.nu, 0.0, 1.0, low_open=True, high_open=True)
+        check_range("chi", self.chi, 0.0, low_open=True)
+        check_range("beta", self.beta, 0.0)
+        check_range("sigma_r", self.sigma_r, 0.0, low_open=True)
+        check_range("lam", self.lam, 0.0, low_open=True)
+        check_range("eps_r", self.eps_r, 0.0, low_open=True)
+        check_range("conductance", self.conductance, 0.0)
+
+    @property
+    def t_m(self):
+        """Membrane charging time t_m = 1/2 + 1/sigma_r (sphere, Schwan)."""
+        return 0.5 + 1.0 / self.sigma_r
+
+    @property
+    def viscous_single(self):
+        """Single-layer prefactor 1/(4 pi (1 + lam)) of the boundary integral equation."""
+        return 1.0 / (4.0 * jnp.pi * (1.0 + self.lam))
+
+    def is_unit_viscosity_ratio(self) -> bool:
+        """True when lam == 1 is known at trace time (double layer not needed)."""
+        return is_concrete(self.lam) and float(self.lam) == 1.0
+
+
+class Numerics(eqx.Module):
+    """Discretisation and time-stepping settings (all static).
+
+    n: number of intervals of the generating curve; fields live on n + 1 nodes
+        from pole to pole (multiple of 4, >= 8).
+    dt: target time step (each pulse segment uses segment_length / ceil(length / dt)).
+    scheme: 'sbdf1' (first order) or 'sbdf2' (second order) semi-implicit BDF.
+    panel_order: Gauss-Legendre points per quadrature panel.
+    panels_per_node: quadrature panels per node spacing is 1 / nodes_per_panel;
+        nodes_per_panel = n / number_of_panels.
+    reparametrize: redistribute nodes to equal arclength after every step.
+    filter_strength: exponential filter exp(-s (k/n)^36) applied to the shape each
+        step (0 disables).
+    max_area_drift, max_volume_drift: relative drifts that stop a run as unstable.
+    """
+
+    n: int = eqx.field(static=True, default=32)
+    dt: float = eqx.field(static=True, default=0.01)
+    scheme: str = eqx.field(static=True, default="sbdf2")
+    panel_order: int = eqx.field(static=True, default=16)
+    nodes_per_panel: int = eqx.field(static=True, default=4)
+    reparametrize: bool = eqx.field(static=True, default=True)
+    filter_strength: float = eqx.field(static=True, default=0.0)
+    max_area_drift: float = eqx.field(static=True, default=0.01)
+    max_volume_drift: float = eqx.field(static=True, default=0.01)
+
+    def __check_init__(self):
+        if not isinstance(self.n, int) or self.n < 8 or self.n % 4:
+            raise ValueError(f"n = {self.n} must be an integer multiple of 4 and >= 8")
+        check_range("dt", self.dt, 0.0, 1.0, low_open=True)
+        if self.scheme not in SCHEMES:
+            raise ValueError(f"scheme = {self.scheme!r} is not one of {SCHEMES}")
+        if not isinstance(self.panel_order, int) or not 4 <= self.panel_order <= 64:
+            raise ValueError(f"panel_order = {self.panel_order} must be an integer in [4, 64]")
+        if self.nodes_per_panel not in (1, 2, 4) or self.n % self.nodes_per_panel:
+            raise ValueError(f"nodes_per_panel = {self.nodes_per_panel} must be 1, 2 or 4 and divide n")
+        check_range("filter_strength", self.filter_strength, 0.0, 100.0)
+        check_range("max_area_drift", self.max_area_drift, 0.0, 1.0, low_open=True)
+        check_range("max_volume_drift", self.max_volume_drift, 0.0, 1.0, low_open=True)

@@ -1,0 +1,117 @@
+"""Capacitor-membrane electrostatics (seed Sec. II, eq. pot; DESIGN.md section 1).
+
+Laplace inside and outside, phi -> -e z far away (e the pulse amplitude), and on
+the membrane (n outward): phi_i - phi_e = phi_m (given), sigma_r E_n,i = E_n,e.
+Direct boundary-integral formulation with unknowns phi_i and q = d phi_e/dn on
+the nodes (S, D: Laplace single and double layer, direct values):
+
+    (1/2 + D) phi_i - S q / sigma_r = 0                       (interior Green identity)
+    (1/2 - D) phi_i + S q = (1/2 - D) phi_m - e [z/2 + S n_z - D z]   (exterior, psi = phi_e + e z)
+
+Fields: E_n,e = -q, E_n,i = -q/sigma_r, E_t = -d phi/ds on each side. Maxwell
+traction (T_e - T_i).n with T = E E - I E^2/2 (permittivities scaled by eps_e):
+tau_n = [(En_e^2 - Et_e^2) - eps_r (En_i^2 - Et_i^2)]/2, tau_t = En_e Et_e - eps_r En_i Et_i.
+Charging: d phi_m/dt = E_n,e - g phi_m.
+"""
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+from . import quadrature
+from ._checks import check_float_array
+from .geometry import Geometry, Shape, arc_derivative, geometry
+
+
+class ElectricOperator(eqx.Module):
+    """The electric problem on a frozen shape: [phi_i; q] = A phi_m + e b."""
+
+    response: jax.Array  # (2(n+1), n+1): d[phi_i; q]/d phi_m
+    forcing: jax.Array  # (2(n+1),): [phi_i; q] for phi_m = 0, e = 1
+
+    def solve(self, phi_m, amplitude):
+        sol = self.response @ phi_m + amplitude * self.forcing
+        n1 = phi_m.shape[-1]
+        return sol[:n1], sol[n1:]
+
+    def flux_response(self):
+        """(dq/dphi_m, q at phi_m = 0 and e = 1)."""
+        n1 = self.response.shape[-1]
+        return self.response[n1:], self.forcing[n1:]
+
+
+def operator(shape: Shape, physics, rule: quadrature.Rule, geo: Geometry | None = None) -> ElectricOperator:
+    """Assemble and factor the direct formulation on the current shape."""
+    geo = geometry(shape) if geo is None else geo
+    src = quadrature.sources(rule, shape)
+    S = quadrature.laplace_single(rule, shape, src)
+    D = quadrature.laplace_double(rule, shape, src)
+    eye = jnp.eye(shape.n + 1)
+    system = jnp.block([[0.5 * eye + D, -S / physics.sigma_r], [0.5 * eye - D, S]])
+    rhs_phi = jnp.concatenate([jnp.zeros_like(eye), 0.5 * eye - D], axis=0)
+    rhs_field = jnp.concatenate([jnp.zeros(shape.n + 1), -(0.5 * shape.z + S @ geo.n_z - D @ shape.z)])
+    lu = jax.scipy.linalg.lu_factor(system)
+    sol = jax.scipy.linalg.lu_solve(lu, jnp.concatenate([rhs_phi, rhs_field[:, None]], axis=1))
+    return ElectricOperator(response=sol[:, :-1], forcing=sol[:, -1])
+
+
+class ElectricState(eqx.Module):
+    """Potentials, fields and Maxwell tractions at the nodes."""
+
+    phi_in: jax.Array
+    phi_out: jax.Array
+    E_n_out: jax.Array
+    E_n_in: jax.Array
+    E_t_out: jax.Array
+    E_t_in: jax.Array
+    tau_n: jax.Array
+    tau_t: jax.Array
+    dphi_m_dt: jax.Array
+
+
+def fields(shape: Shape, phi_m, amplitude, physics, op: ElectricOperator, geo: Geometry | None = None) -> ElectricState:
+    """Fields and tractions for a given transmembrane potential on an assembled operator."""
+    geo = geometry(shape) if geo is None else geo
+    phi_in, q = op.solve(phi_m, amplitude)
+    phi_out = phi_in - phi_m
+    E_n_out = -q
+    E_n_in = -q / physics.sigma_r
+    E_t_out = -arc_derivative(phi_out, geo.speed, odd=False)
+    E_t_in = -arc_derivative(phi_in, geo.speed, odd=False)
+    tau_n = 0.5 * ((E_n_out**2 - E_t_out**2) - physics.eps_r * (E_n_in**2 - E_t_in**2))
+    tau_t = E_n_out * E_t_out - physics.eps_r * E_n_in * E_t_in
+    return ElectricState(
+        phi_in=phi_in, phi_out=phi_out, E_n_out=E_n_out, E_n_in=E_n_in, E_t_out=E_t_out, E_t_in=E_t_in,
+        tau_n=tau_n, tau_t=tau_t, dphi_m_dt=E_n_out - physics.conductance * phi_m)
+
+
+def traction(state: ElectricState, geo: Geometry):
+    """Maxwell traction tau_n n + tau_t t as (f_r, f_z)."""
+    return (state.tau_n * geo.n_r + state.tau_t * geo.t_r, state.tau_n * geo.n_z + state.tau_t * geo.t_z)
+
+
+def solve(shape: Shape, phi_m, amplitude, physics, numerics=None) -> ElectricState:
+    """Electrostatics of the capacitor model on ``shape`` for transmembrane potential phi_m.
+
+    Arguments: shape; phi_m (n+1,) transmembrane potential phi_i - phi_e at the
+    nodes; amplitude e of the applied field (far field -e z); physics (sigma_r,
+    eps_r, conductance); numerics (quadrature settings; defaults if None).
+    Returns an ElectricState with E_n_out, E_n_in, E_t_out, E_t_in, tau_n, tau_t,
+    the potentials and d phi_m/dt.
+    """
+    from .config import Numerics
+
+    phi_m = check_float_array(phi_m, "phi_m")
+    if phi_m.shape != shape.r.shape:
+        raise ValueError(f"phi_m must have shape {shape.r.shape} (one value per node), got {phi_m.shape}")
+    numerics = Numerics(n=shape.n) if numerics is None else numerics
+    rule = quadrature.rule(shape.n, numerics.nodes_per_panel, numerics.panel_order)
+    return _solve_jit(shape, phi_m, jnp.asarray(amplitude, dtype=jnp.float64), physics, rule)
+
+
+@jax.jit
+def _solve_jit(shape, phi_m, amplitude, physics, rule):
+    geo = geometry(shape)
+    op = operator(shape, physics, rule, geo)
+    return fields(shape, phi_m, amplitude, physics, op, geo)

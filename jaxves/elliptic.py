@@ -1,0 +1,172 @@
+"""Complete elliptic integrals K(m), E(m) (parameter m = k^2) in float64 JAX.
+
+K(m) = int_0^{pi/2} (1 - m sin^2 t)^{-1/2} dt,  E(m) = int_0^{pi/2} (1 - m sin^2 t)^{1/2} dt.
+
+The primary entry point takes the complementary parameter m1 = 1 - m, which
+callers should form directly (e.g. m1 = P/Q for ring kernels) to avoid
+cancellation as m -> 1.  Everything is an unrolled arithmetic-geometric mean
+(fixed number of steps, no while_loop), so jax.grad / jit / vmap work and the
+result is elementwise on arrays.
+
+Sources: AGM for K and E, Abramowitz & Stegun (1964) 17.6.1-17.6.4; Legendre's
+relation E K' + E' K - K K' = pi/2 (A&S 17.3.13); logarithmic expansion near
+m = 1, Byrd & Friedman (1971) 900.07 / A&S 17.3.26, 17.3.36.
+"""
+import math
+
+import jax.numpy as jnp
+
+__all__ = [
+    "ellipke_from_m1",
+    "ellipk",
+    "ellipe",
+    "log_parts",
+    "regular_parts",
+    "ellip_core",
+]
+
+# AGM with b0 = sqrt(m1) converges to |a - b| <= eps a in 12 steps for
+# m1 = 1e-300 (quadratic convergence after ~log2(log(1/m1)) steps); 14 is safe.
+_AGM_STEPS = 14
+# Below this m1 the E(m) = K(1 - S) form cancels (S -> 1); use Legendre instead.
+_M1_LEGENDRE = 0.5
+# Below this m1, regular_parts uses the Byrd & Friedman 900.07 power series.
+_M1_SERIES = 1e-2
+_SERIES_TERMS = 10
+
+
+def _agm(b0sq, c0sq):
+    """AGM with a0 = 1, b0 = sqrt(b0sq), c0^2 = c0sq (= 1 - b0sq).
+
+    Returns (K, S) with K = pi / (2 a_inf) and S = sum_{n>=0} 2^{n-1} c_n^2,
+    so that E = K (1 - S)  (A&S 17.6.3-17.6.4).  c_{n+1} = c_n^2 / (4 a_{n+1})
+    is used instead of (a_n - b_n)/2 (no cancellation, no sqrt of c0sq).
+    """
+    a = jnp.ones_like(b0sq)
+    b = jnp.sqrt(b0sq)
+    csq = c0sq
+    s = 0.5 * csq
+    w = 0.5
+    for _ in range(_AGM_STEPS):
+        a_new = 0.5 * (a + b)
+        b = jnp.sqrt(a * b)
+        csq = (csq * csq) / (16.0 * a_new * a_new)
+        a = a_new
+        w = 2.0 * w
+        s = s + w * csq
+    return (0.5 * math.pi) / a, s
+
+
+def ellip_core(m1, m1_max=_M1_LEGENDRE):
+    """K(m), E(m) and the log coefficients Kl, El from two AGMs (m = 1 - m1).
+
+    Returns (K, E, Kl, El).  K, E are accurate (~1e-15 relative) for 0 < m1 <= 1.
+    Kl = K(m1')/pi and El = (K(m1') - E(m1'))/pi are evaluated at
+    m1' = min(m1, m1_max) (require 0.5 <= m1_max < 1), i.e. they are the true
+    log coefficients only where m1 <= m1_max; elsewhere they are finite
+    placeholders with finite gradients (this keeps sqrt(m) away from m = 0).  For m1 < 0.5, E is obtained from
+    Legendre's relation E = K S' + pi / (2 K') with primes at parameter m1
+    (sum of positive terms), since K (1 - S) cancels as m -> 1.
+    """
+    m1 = jnp.asarray(m1)
+    k, s = _agm(m1, 1.0 - m1)
+    m1c = jnp.minimum(m1, m1_max)
+    # complementary AGM at parameter m1c: b0 = sqrt(1 - m1c) >= sqrt(1/2), safe.
+    kp, sp = _agm(1.0 - m1c, m1c)
+    e_direct = k * (1.0 - s)
+    e_leg = k * sp + (0.5 * math.pi) / kp
+    e = jnp.where(m1 < _M1_LEGENDRE, e_leg, e_direct)
+    kl = kp / math.pi
+    el = kp * sp / math.pi
+    return k, e, kl, el
+
+
+def ellipke_from_m1(m1):
+    """(K(m), E(m)) as functions of the complementary parameter m1 = 1 - m.
+
+    Domain 0 < m1 <= 1 (m1 = 1 is m = 0).  AGM (A&S 17.6): a0 = 1,
+    b0 = sqrt(m1), c0^2 = m; K = pi/(2 a_N), E = K (1 - sum 2^{n-1} c_n^2);
+    for m1 < 1/2, E = K S' + pi/(2 K') (Legendre relation, A&S 17.3.13).
+    Relative accuracy ~1e-15 over the whole range (tested to 2e-14 against
+    scipy down to m1 = 1e-300).  Differentiable; no sqrt(m) is taken.
+    """
+    k, e, _, _ = ellip_core(m1)
+    return k, e
+
+
+def ellipk(m):
+    """K(m) for 0 <= m < 1 (uses m1 = 1 - m; prefer ellipke_from_m1 near m = 1)."""
+    m = jnp.asarray(m)
+    return ellipke_from_m1(1.0 - m)[0]
+
+
+def ellipe(m):
+    """E(m) for 0 <= m < 1 (uses m1 = 1 - m; prefer ellipke_from_m1 near m = 1)."""
+    m = jnp.asarray(m)
+    return ellipke_from_m1(1.0 - m)[1]
+
+
+def log_parts(m1):
+    """Coefficients of (-ln m1) in K(m) and E(m) as m1 -> 0.
+
+    K(m) = Kr + Kl (-ln m1),  E(m) = Er + El (-ln m1), with Kr, Er, Kl, El
+    analytic in m1 near 0 (Byrd & Friedman 900.07, A&S 17.3.26/17.3.36):
+        Kl = K(m1)/pi         = (1/2) sum_j a_j^2 m1^j,
+        El = (K(m1)-E(m1))/pi = (1/2) sum_{j>=1} a_{j-1} a_j m1^j,
+    a_j = (1/2)_j / j!  (here K(m1) is K evaluated at parameter m1).
+    Valid for 0 <= m1 < 1.  Returns (Kl, El).
+    """
+    m1 = jnp.asarray(m1)
+    kp, sp = _agm(1.0 - m1, m1)
+    return kp / math.pi, kp * sp / math.pi
+
+
+def _series_coeffs():
+    """Coefficients of the regular parts (B&F 900.07):
+    Kr = sum_j a_j^2 (ln 4 - d_j) m1^j,
+    Er = 1 + sum_{j>=1} a_{j-1} a_j (ln 4 - d_j + 1/(2j(2j-1))) m1^j,
+    d_0 = 0, d_j = d_{j-1} + 2/((2j-1) 2j).
+    """
+    ln4 = math.log(4.0)
+    a = [1.0]
+    d = [0.0]
+    for j in range(1, _SERIES_TERMS + 1):
+        a.append(a[-1] * (2 * j - 1) / (2 * j))
+        d.append(d[-1] + 2.0 / ((2 * j - 1) * (2 * j)))
+    ck = [a[j] ** 2 * (ln4 - d[j]) for j in range(_SERIES_TERMS + 1)]
+    ce = [1.0] + [
+        a[j - 1] * a[j] * (ln4 - d[j] + 1.0 / (2 * j * (2 * j - 1)))
+        for j in range(1, _SERIES_TERMS + 1)
+    ]
+    return ck, ce
+
+
+_CK, _CE = _series_coeffs()
+
+
+def _horner(coeffs, x):
+    acc = jnp.full_like(x, coeffs[-1])
+    for c in coeffs[-2::-1]:
+        acc = acc * x + c
+    return acc
+
+
+def regular_parts(m1):
+    """Regular parts (Kr, Er) = (K - Kl (-ln m1), E - El (-ln m1)), see log_parts.
+
+    Analytic in m1 near 0; Kr -> ln 4 and Er -> 1 as m1 -> 0.  Valid for
+    0 <= m1 < 1: the B&F 900.07 power series (10 terms, error < 1e-20) for
+    m1 < 1e-2, the difference K - Kl (-ln m1) otherwise.
+    """
+    m1 = jnp.asarray(m1)
+    small = m1 < _M1_SERIES
+    m1d = jnp.where(small, _M1_SERIES, m1)  # safe argument for the log/AGM branch
+    k, e = ellipke_from_m1(m1d)
+    kl, el = log_parts(m1d)
+    lg = -jnp.log(m1d)
+    kr_d = k - kl * lg
+    er_d = e - el * lg
+    m1s = jnp.where(small, m1, 0.0)
+    kr_s = _horner(_CK, m1s)
+    er_s = _horner(_CE, m1s)
+    return jnp.where(small, kr_s, kr_d), jnp.where(small, er_s, er_d)

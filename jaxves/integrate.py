@@ -1,0 +1,336 @@
+"""Semi-implicit time stepping of the coupled charging and shape evolution.
+
+One step from t^n to t^{n+1} = t^n + dt (variable-step SBDF2; SBDF1 when
+omega = 0), omega = dt / dt_prev:
+
+    gamma = (1 + 2 omega)/(1 + omega),  X^ = (1 + omega) X^n - omega^2/(1 + omega) X^{n-1},
+    X* = (1 + omega) X^n - omega X^{n-1}   (extrapolated, frozen geometry).
+
+On the frozen geometry X* (Veerapaneni et al. 2009, J. Comput. Phys. 228, 7233):
+1. Charging, implicit in phi_m (linear on X*):
+   (gamma phi^{n+1} - phi^)/dt = E_n,out(phi^{n+1}, e^{n+1}) - g phi^{n+1}.
+2. Maxwell traction f_E from phi^{n+1} (explicit in the shape).
+3. Stokes with bending linearised about X* (exact Jacobian J_b, so bending is
+   treated implicitly) and the tension zeta as Lagrange multiplier of
+   div_s u = 0 on X*:
+       u = M [f_b(X*) + J_b (X^{n+1} - X*) + T zeta + beta f_E],  Div u = 0,
+       u = (gamma X^{n+1} - X^)/dt.
+4. Nodes move with the material (Lagrangian), then every state array is
+   relabelled to equal arclength of X^{n+1} by spectral interpolation, so
+   phi_m stays attached to the material and the mesh stays uniform.
+Failures (NaN, runaway area/volume drift, nodes crossing the axis) are carried
+as a status code: the state freezes at the last good step.
+"""
+from __future__ import annotations
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import electric, membrane, quadrature, spectral, stokes
+from .geometry import Shape, area, aspect_ratio, bending_energy, equal_arclength_angles, evaluate_shape, geometry, pole_to_pole_ratio, volume
+
+STATUS_OK = 0
+STATUS_NAN = 1
+STATUS_AREA = 2
+STATUS_VOLUME = 3
+STATUS_CROSSING = 4
+STATUS_MESSAGES = {
+    STATUS_OK: "ok",
+    STATUS_NAN: "non-finite values (numerical blow-up): reduce dt or increase n",
+    STATUS_AREA: "area drift above numerics.max_area_drift: reduce dt or increase n",
+    STATUS_VOLUME: "volume drift above numerics.max_volume_drift: reduce dt or increase n",
+    STATUS_CROSSING: "the generating curve crossed the symmetry axis (self-intersection): increase n or reduce dt",
+}
+
+
+class State(eqx.Module):
+    """Integrator state: current and previous shapes and potentials (arrays (n+1,))."""
+
+    r: jax.Array
+    z: jax.Array
+    phi: jax.Array
+    r_prev: jax.Array
+    z_prev: jax.Array
+    phi_prev: jax.Array
+    dt_prev: jax.Array
+    t: jax.Array
+    area0: jax.Array
+    volume0: jax.Array
+    status: jax.Array
+    fail_time: jax.Array
+
+    @property
+    def shape(self) -> Shape:
+        return Shape(self.r, self.z)
+
+
+class StepOutput(eqx.Module):
+    """Fields at the end of a step (saved per step: scalars; per frame: arrays)."""
+
+    t: jax.Array
+    aspect_ratio: jax.Array
+    pole_ratio: jax.Array
+    tmp_pole: jax.Array
+    area: jax.Array
+    volume: jax.Array
+    energy: jax.Array
+    level: jax.Array
+    tension: jax.Array
+    tau_n: jax.Array
+    tau_t: jax.Array
+
+
+def initial_state(shape: Shape, phi=None) -> State:
+    """State at t = 0 (phi_m = 0 unless given); strongly typed so that chunks reuse one compile."""
+    f64 = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
+    phi = jnp.zeros_like(shape.r) if phi is None else f64(phi)
+    return State(
+        r=shape.r, z=shape.z, phi=phi, r_prev=shape.r, z_prev=shape.z, phi_prev=phi,
+        dt_prev=f64(jnp.inf), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
+        status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan))
+
+
+def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit_viscosity_ratio: bool):
+    """Advance one step of length dt with field amplitude ``level``; returns (state, output)."""
+    n1 = state.r.shape[-1]
+    omega = dt / state.dt_prev if numerics.scheme == "sbdf2" else jnp.asarray(0.0)
+    omega = jnp.where(jnp.isfinite(omega), omega, 0.0)
+    gamma = (1.0 + 2.0 * omega) / (1.0 + omega)
+    c_now, c_prev = 1.0 + omega, omega**2 / (1.0 + omega)
+
+    x_now = jnp.concatenate([state.r, state.z])
+    x_prev = jnp.concatenate([state.r_prev, state.z_prev])
+    x_hat = c_now * x_now - c_prev * x_prev
+    x_star = (1.0 + omega) * x_now - omega * x_prev
+    phi_hat = c_now * state.phi - c_prev * state.phi_prev
+    frozen = Shape(x_star[:n1], x_star[n1:])
+    geo = geometry(frozen)
+
+    # 1-2. implicit charging and the Maxwell traction on the frozen shape
+    op = electric.operator(frozen, physics, rule, geo)
+    dq, q0 = op.flux_response()
+    charging = (gamma + dt * physics.conductance) * jnp.eye(n1) + dt * dq
+    phi_new = jnp.linalg.solve(charging, phi_hat - dt * level * q0)
+    est = electric.fields(frozen, phi_new, level, physics, op, geo)
+    fe_r, fe_z = electric.traction(est, geo)
+
+    # 3. tension-constrained Stokes with linearly implicit bending
+    mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio)
+    f_bend = membrane.bending_force_flat(x_star, physics.chi)
+    jac = jax.jacfwd(membrane.bending_force_flat)(x_star, physics.chi)
+    force = f_bend + jac @ (x_hat / gamma - x_star) + physics.beta * jnp.concatenate([fe_r, fe_z])
+    tension_op = membrane.tension_matrix(geo)
+    div = membrane.divergence_matrix(geo)
+    system = jnp.block([
+        [jnp.eye(2 * n1) - (dt / gamma) * mob @ jac, -mob @ tension_op],
+        [div, jnp.zeros((n1, n1))],
+    ])
+    rhs = jnp.concatenate([mob @ force, jnp.zeros(n1)])
+    sol = jnp.linalg.solve(system, rhs)
+    u, zeta = sol[: 2 * n1], sol[2 * n1:]
+    x_new = (x_hat + dt * u) / gamma
+    new_shape = Shape(x_new[:n1].at[0].set(0.0).at[-1].set(0.0), x_new[n1:])
+
+    # 4. relabel to equal arclength (and optional spectral filter)
+    phi_prev_new = state.phi
+    old_shape = state.shape
+    if numerics.reparametrize:
+        angles = equal_arclength_angles(new_shape)
+        old_shape = evaluate_shape(old_shape, angles)
+        new_shape = evaluate_shape(new_shape, angles)
+        phi_new, phi_prev_new = (spectral.evaluate(f, angles, odd=False) for f in (phi_new, phi_prev_new))
+        zeta = spectral.evaluate(zeta, angles, odd=False)
+    if numerics.filter_strength > 0:
+        new_shape = Shape(spectral.lowpass(new_shape.r, True, numerics.filter_strength),
+                          spectral.lowpass(new_shape.z, False, numerics.filter_strength))
+
+    a_new, v_new = area(new_shape), volume(new_shape)
+    interior_r = new_shape.r[1:-1]
+    status = jnp.where(
+        ~(jnp.all(jnp.isfinite(x_new)) & jnp.all(jnp.isfinite(phi_new))), STATUS_NAN,
+        jnp.where(jnp.abs(a_new / state.area0 - 1.0) > numerics.max_area_drift, STATUS_AREA,
+                  jnp.where(jnp.abs(v_new / state.volume0 - 1.0) > numerics.max_volume_drift, STATUS_VOLUME,
+                            jnp.where(jnp.any(interior_r <= 0.0), STATUS_CROSSING, STATUS_OK))))
+    ok = (state.status == STATUS_OK) & (status == STATUS_OK) & (dt > 0)
+    failed_now = (state.status == STATUS_OK) & (status != STATUS_OK) & (dt > 0)
+
+    def keep(new, old):
+        return jnp.where(ok, new, old)
+
+    new_state = State(
+        r=keep(new_shape.r, state.r), z=keep(new_shape.z, state.z), phi=keep(phi_new, state.phi),
+        r_prev=keep(old_shape.r, state.r_prev), z_prev=keep(old_shape.z, state.z_prev),
+        phi_prev=keep(phi_prev_new, state.phi_prev), dt_prev=keep(jnp.asarray(dt, jnp.float64), state.dt_prev),
+        t=keep(state.t + dt, state.t), area0=state.area0, volume0=state.volume0,
+        status=jnp.where(failed_now, status, state.status).astype(jnp.int32),
+        fail_time=jnp.where(failed_now, state.t + dt, state.fail_time))
+    shape_out = new_state.shape
+    output = StepOutput(
+        t=new_state.t, aspect_ratio=aspect_ratio(shape_out), pole_ratio=pole_to_pole_ratio(shape_out),
+        tmp_pole=new_state.phi[0], area=area(shape_out), volume=volume(shape_out),
+        energy=bending_energy(shape_out), level=level, tension=keep(zeta, jnp.full_like(zeta, jnp.nan)),
+        tau_n=keep(est.tau_n, jnp.full_like(zeta, jnp.nan)), tau_t=keep(est.tau_t, jnp.full_like(zeta, jnp.nan)))
+    return new_state, output
+
+
+def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_ratio):
+    """Scan over frames (outer) of steps (inner): per-step scalars, per-frame fields."""
+
+    def inner(carry, x):
+        return step(carry, x[0], x[1], physics, numerics, rule, unit_viscosity_ratio)
+
+    def outer(carry, xs):
+        carry, out = jax.lax.scan(inner, carry, xs)
+        frame = dict(r=carry.r, z=carry.z, phi=carry.phi, t=carry.t,
+                     tension=out.tension[-1], tau_n=out.tau_n[-1], tau_t=out.tau_t[-1])
+        scalars = {k: getattr(out, k) for k in ("t", "aspect_ratio", "pole_ratio", "tmp_pole", "area", "volume", "energy", "level")}
+        return carry, (scalars, frame)
+
+    return jax.lax.scan(outer, state, (dts, levels))
+
+
+run_frames = eqx.filter_jit(_frame_scan)
+
+
+class SimulationError(RuntimeError):
+    """A run went unstable; ``result`` holds everything computed up to the failure."""
+
+    def __init__(self, message: str, result):
+        super().__init__(message)
+        self.result = result
+
+
+def _frame_plan(n_steps_total: int, steps_per_frame: int, frames_per_chunk: int):
+    frames = -(-n_steps_total // steps_per_frame)
+    chunks = -(-frames // frames_per_chunk)
+    return frames, chunks
+
+
+def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, throw=True,
+             progress=None, frames_per_chunk=25, on_chunk=None):
+    """Simulate the electrohydrodynamics of a vesicle from ``shape`` until ``t_end``.
+
+    Arguments:
+        shape: initial Shape (resampled to numerics.n if needed), or None for the
+            stress-free prolate shape at physics.nu.
+        physics: jaxves.Physics; pulse: a jaxves.pulses.Pulse; t_end: end time.
+        numerics: jaxves.Numerics (n, dt, scheme, ...); defaults if None.
+        save_every: simulated time between saved frames (default t_end/200, at
+            least one step).
+        throw: raise SimulationError (carrying the partial Result) if the run goes
+            unstable; otherwise return the partial Result with status != 0.
+        progress: callable(t_done, t_end) called between chunks, or True for a
+            text progress bar on stderr.
+        on_chunk: callable(partial_result) called after every chunk (for
+            incremental saving).
+    Returns: diagnostics.Result.
+    Raises: ValueError for bad input (before any compile); SimulationError.
+    """
+    import math
+    import sys
+    import time as _time
+
+    from . import diagnostics
+    from ._checks import check_range, require_x64
+    from .config import Numerics, Physics
+    from .geometry import reduced_volume, with_resolution
+
+    require_x64()
+    numerics = Numerics() if numerics is None else numerics
+    if not isinstance(numerics, Numerics):
+        raise TypeError("numerics must be a jaxves.Numerics")
+    if not isinstance(physics, Physics):
+        raise TypeError("physics must be a jaxves.Physics")
+    check_range("t_end", t_end, 0.0, 1e6, low_open=True)
+    if shape is None:
+        from .shapes import stress_free_shape
+
+        shape = stress_free_shape(float(physics.nu), "prolate", n=max(numerics.n, 32))
+    if not isinstance(shape, Shape):
+        raise TypeError("shape must be a jaxves.Shape (e.g. jaxves.stress_free_shape(nu))")
+    shape = with_resolution(shape, numerics.n)
+    nu_shape = float(reduced_volume(shape))
+    if abs(nu_shape - float(physics.nu)) > 1e-3:
+        import warnings
+
+        warnings.warn(f"the initial shape has reduced volume {nu_shape:.4f}, physics.nu = {float(physics.nu):.4f}")
+    t_end = float(t_end)
+    n_steps = pulse.steps(t_end, numerics.dt)
+    _, dts, levels = pulse.step_times(t_end, n_steps)
+    total = int(sum(n_steps))
+    save_every = t_end / 200 if save_every is None else float(save_every)
+    check_range("save_every", save_every, 0.0, low_open=True)
+    steps_per_frame = max(1, int(round(save_every / (t_end / total))))
+    frames, chunks = _frame_plan(total, steps_per_frame, frames_per_chunk)
+    padded = chunks * frames_per_chunk * steps_per_frame
+    dts = jnp.concatenate([dts, jnp.zeros(padded - total)]).reshape(chunks, frames_per_chunk, steps_per_frame)
+    levels = jnp.concatenate([levels, jnp.zeros(padded - total)]).reshape(chunks, frames_per_chunk, steps_per_frame)
+
+    rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
+    unit = physics.is_unit_viscosity_ratio()
+    state = initial_state(shape)
+    e0 = pulse.amplitude(0.0)
+    est0 = electric.solve(shape, state.phi, e0, physics, numerics)
+    init_scalars = dict(t=state.t, aspect_ratio=aspect_ratio(shape), pole_ratio=pole_to_pole_ratio(shape),
+                        tmp_pole=state.phi[0], area=state.area0, volume=state.volume0,
+                        energy=bending_energy(shape), level=jnp.asarray(e0, dtype=float))
+    init_frame = dict(r=shape.r, z=shape.z, phi=state.phi, t=state.t, tension=jnp.full_like(shape.r, jnp.nan),
+                      tau_n=est0.tau_n, tau_t=est0.tau_t)
+    scalars, frames_out = [jax.tree.map(lambda x: np.asarray(x)[None], init_scalars)], [
+        jax.tree.map(lambda x: np.asarray(x)[None], init_frame)]
+
+    def assemble(status, fail_time, steps_done):
+        s = {k: np.concatenate([np.ravel(c[k]) for c in scalars])[: steps_done + 1] for k in init_scalars}
+        f = {k: np.concatenate([c[k] for c in frames_out]) for k in init_frame}
+        n_frames = 1 + min(frames, -(-steps_done // steps_per_frame))
+        f = {k: v[:n_frames] for k, v in f.items()}
+        message = "ok" if status == STATUS_OK else f"stopped at t = {fail_time:.6g}: {STATUS_MESSAGES[status]}"
+        return diagnostics.Result(
+            t=s["t"], aspect_ratio=s["aspect_ratio"], pole_ratio=s["pole_ratio"], tmp_pole=s["tmp_pole"],
+            area=s["area"], volume=s["volume"], energy=s["energy"], level=s["level"],
+            frame_t=f["t"], shapes=np.stack([f["r"], f["z"]], axis=1), tmp=f["phi"], tension=f["tension"],
+            tau_n=f["tau_n"], tau_t=f["tau_t"], status=int(status), fail_time=float(fail_time), message=message,
+            metadata=dict(pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
+                          steps=total))
+
+    started = _time.time()
+    steps_done = 0
+    status = STATUS_OK
+    for c in range(chunks):
+        state, (sc, fr) = run_frames(state, dts[c], levels[c], physics, numerics, rule, unit)
+        scalars.append(jax.tree.map(np.asarray, sc))
+        frames_out.append(jax.tree.map(np.asarray, fr))
+        steps_done = min(total, (c + 1) * frames_per_chunk * steps_per_frame)
+        status = int(state.status)
+        if progress is True:
+            done = float(state.t)
+            elapsed = _time.time() - started
+            eta = elapsed * (t_end - done) / max(done, 1e-12)
+            bar = "#" * int(30 * done / t_end)
+            print(f"\r[{bar:<30}] t = {done:8.3f} / {t_end:g}  elapsed {elapsed:6.1f} s  ETA {eta:6.1f} s",
+                  end="", file=sys.stderr, flush=True)
+        elif callable(progress):
+            progress(float(state.t), t_end)
+        if on_chunk is not None:
+            on_chunk(assemble(status, float(state.fail_time), _steps_valid(scalars, steps_done)))
+        if status != STATUS_OK:
+            break
+    if progress is True:
+        print(file=sys.stderr)
+    result = assemble(status, float(state.fail_time), _steps_valid(scalars, steps_done))
+    if status != STATUS_OK and throw:
+        raise SimulationError(result.message, result)
+    if status != STATUS_OK:
+        import warnings
+
+        warnings.warn(result.message)
+    return result
+
+
+def _steps_valid(scalars, steps_done):
+    """Number of steps whose time advanced (a failed run freezes its time)."""
+    t = np.concatenate([np.ravel(c["t"]) for c in scalars])[: steps_done + 1]
+    moving = np.nonzero(np.diff(t) > 0)[0]
+    return int(moving[-1] + 1) if moving.size else 0

@@ -1,0 +1,266 @@
+"""Axisymmetric ring kernels (Laplace and Stokes) by azimuthal integration.
+
+Source ring (r, z) with meridian normal (n_r, n_z); target x0 = (r0, 0, z0).
+With u = 1 - cos(phi), rho^2 = |x - x0|^2 = P + b u, where
+P = (r - r0)^2 + (z - z0)^2, Q = (r + r0)^2 + (z - z0)^2, b = 2 r r0,
+m = 4 r r0 / Q, m1 = P / Q.  Every kernel is a combination of
+
+    U(n, p) = int_0^{2 pi} u^n rho^{-p} dphi,   n <= 3, p in {1, 3, 5},
+
+(no r ds Jacobian; the caller multiplies by r ds).  With phi = pi - 2 theta,
+u = 2 cos^2 theta and rho^2 = Q (1 - m sin^2 theta), so for m > 1/2
+U(n, p) = 4 Q^{-p/2} (2/m)^n sum_k C(n,k) (-m1)^{n-k} L_{k-p/2}, where
+L_q = int_0^{pi/2} (1 - m sin^2)^q dtheta obeys
+2(q+1) L_{q+1} = (1+2q)(1+m1) L_q - 2q m1 L_{q-1}, L_{-1/2} = K, L_{1/2} = E.
+For m <= 1/2 the periodic trapezoidal rule in phi is used (spectrally
+accurate: nearest singularity at Im phi = acosh(2/m - 1) >= 1.76).
+
+Each kernel returns (value, logc): logc is the coefficient of (-ln m1) in
+value (from K = Kr + Kl(-ln m1), E = Er + El(-ln m1)) times a C-infinity
+window that is 1 for m1 <= 0.2 and 0 for m1 >= 0.5, so that
+value - logc * (-ln m1) is smooth as the source approaches the target.
+
+Source: C. Pozrikidis, Boundary Integral and Singularity Methods for
+Linearized Viscous Flow (CUP 1992), ch. 2 (ring kernels); elliptic integrals
+in jaxves.elliptic.
+"""
+import math
+
+import jax.numpy as jnp
+import numpy as np
+
+from jaxves.elliptic import ellip_core
+
+__all__ = [
+    "laplace_single",
+    "laplace_double",
+    "stokes_single",
+    "stokes_double",
+    "log_window",
+    "M1_SPLIT",
+    "N_TRAP",
+]
+
+#: closed form (elliptic integrals) for m1 < M1_SPLIT, i.e. m > 1 - M1_SPLIT
+M1_SPLIT = 0.5
+#: trapezoid points on [0, 2 pi) for m <= 1/2 (error ~1e-16 at m = 1/2; 24 give 7e-16)
+N_TRAP = 28
+_W_LO, _W_HI = 0.2, 0.5  # log window: 1 below _W_LO, 0 above _W_HI
+
+# half-period trapezoid nodes (the integrand is even in phi)
+_PHI = 2.0 * np.pi * np.arange(N_TRAP // 2 + 1) / N_TRAP
+_U_NODES = 1.0 - np.cos(_PHI)
+_U_NODES[0] = 0.0
+_W_NODES = np.full(N_TRAP // 2 + 1, 4.0 * np.pi / N_TRAP)
+_W_NODES[0] *= 0.5
+_W_NODES[-1] *= 0.5
+# (nodes, n) matrix of w_k u_k^n for n = 0..3
+_TRAP_MAT = np.stack([_W_NODES * _U_NODES**n for n in range(4)], axis=-1)
+
+
+def _bump(x):
+    """exp(-1/x) for x > 0, 0 otherwise (C-infinity, safe gradients)."""
+    pos = x > 0
+    xs = jnp.where(pos, x, 1.0)
+    return jnp.where(pos, jnp.exp(-1.0 / xs), 0.0)
+
+
+def log_window(m1):
+    """C-infinity window: 1 for m1 <= 0.2, 0 for m1 >= 0.5, smooth step between."""
+    t = (m1 - _W_LO) / (_W_HI - _W_LO)
+    f0 = _bump(1.0 - t)
+    f1 = _bump(t)
+    return f0 / (f0 + f1)
+
+
+def _geometry(r, z, r0, z0):
+    r, z, r0, z0 = jnp.broadcast_arrays(
+        *[jnp.asarray(v, dtype=jnp.result_type(float, v)) for v in (r, z, r0, z0)]
+    )
+    d = r - r0
+    dz = z - z0
+    p_ = d * d + dz * dz
+    q_ = (r + r0) ** 2 + dz * dz
+    return dict(r=r, r0=r0, d=d, dz=dz, P=p_, Q=q_, b=2.0 * r * r0)
+
+
+def _l_table(k, e, m1, jmin, jmax):
+    """L_{j/2} for odd j in [jmin, jmax] from L_{-1/2} = K, L_{1/2} = E.
+
+    2(q+1) L_{q+1} = (1+2q)(1+m1) L_q - 2q m1 L_{q-1}, run downwards for
+    q < -1/2 and upwards for q > 1/2 (both stable for 0 < m1 < 1/2).
+    """
+    tab = {-1: k, 1: e}
+    for j in range(-1, jmin, -2):  # q = j/2 -> L_{q-1}
+        q = 0.5 * j
+        tab[j - 2] = ((1 + 2 * q) * (1 + m1) * tab[j] - 2 * (q + 1) * tab[j + 2]) / (
+            2 * q * m1
+        )
+    for j in range(1, jmax, 2):  # q = j/2 -> L_{q+1}
+        q = 0.5 * j
+        tab[j + 2] = ((1 + 2 * q) * (1 + m1) * tab[j] - 2 * q * m1 * tab[j - 2]) / (
+            2 * (q + 1)
+        )
+    return tab
+
+
+def _u_closed(g, needed, cf):
+    """Closed-form U(n, p) (elliptic) and log coefficients, valid where cf.
+
+    Outside cf, safe placeholder arguments are used (finite values/gradients).
+    Returns dict (n, p) -> (value, unwindowed log coefficient).
+    """
+    Q = g["Q"]
+    m1c = jnp.where(cf, g["P"] / Q, 0.25)
+    mc = jnp.where(cf, 2.0 * g["b"] / Q, 0.75)
+    k, e, kl, el = ellip_core(m1c, m1_max=M1_SPLIT)
+    jmin = min(-p for p in needed)
+    jmax = max(2 * n - p for p, n in needed.items())
+    lv = _l_table(k, e, m1c, jmin, jmax)
+    ll = _l_table(kl, el, m1c, jmin, jmax)
+    two_over_m = 2.0 / mc
+    out = {}
+    for p, nmax in needed.items():
+        qp = 4.0 * Q ** (-0.5 * p)
+        for n in range(nmax + 1):
+            sv = 0.0
+            sl = 0.0
+            for kk in range(n + 1):
+                c = math.comb(n, kk) * (-m1c) ** (n - kk) if n > kk else 1.0
+                sv = sv + c * lv[2 * kk - p]
+                sl = sl + c * ll[2 * kk - p]
+            fac = qp * two_over_m**n
+            out[(n, p)] = (fac * sv, fac * sl)
+    return out
+
+
+def _u_trap(g, needed, cf):
+    """Trapezoid-rule U(n, p) (N_TRAP points), valid where not cf."""
+    Pt = jnp.where(cf, 1.0, g["P"])
+    bt = jnp.where(cf, 0.0, g["b"])
+    rinv = 1.0 / jnp.sqrt(Pt[..., None] + bt[..., None] * _U_NODES)
+    rinv2 = rinv * rinv
+    rpow = {1: rinv}
+    for p in range(3, max(needed) + 1, 2):
+        rpow[p] = rpow[p - 2] * rinv2
+    out = {}
+    for p, nmax in needed.items():
+        tr = rpow[p] @ _TRAP_MAT[:, : nmax + 1]  # (..., nmax+1)
+        for n in range(nmax + 1):
+            out[(n, p)] = tr[..., n]
+    return out
+
+
+def _u_integrals(g, needed):
+    """U(n, p) and their windowed log coefficients.
+
+    needed: dict p -> max n.  Returns dict (n, p) -> (value, logc).
+    """
+    m1 = g["P"] / g["Q"]
+    cf = m1 < M1_SPLIT
+    closed = _u_closed(g, needed, cf)
+    trap = _u_trap(g, needed, cf)
+    win = log_window(m1)
+    return {
+        key: (jnp.where(cf, cv, trap[key]), win * cl)
+        for key, (cv, cl) in closed.items()
+    }
+
+
+def _pint(poly, p, U):
+    """int (sum_n poly[n] u^n) rho^{-p} dphi -> (value, logc)."""
+    v = 0.0
+    lc = 0.0
+    for n, c in enumerate(poly):
+        uv, ul = U[(n, p)]
+        v = v + c * uv
+        lc = lc + c * ul
+    return v, lc
+
+
+def _pmul(a, b):
+    out = [0.0] * (len(a) + len(b) - 1)
+    for i, x in enumerate(a):
+        for j, y in enumerate(b):
+            out[i + j] = out[i + j] + x * y
+    return out
+
+
+def _stack22(rr, rz, zr, zz):
+    return jnp.stack([jnp.stack([rr, rz], -1), jnp.stack([zr, zz], -1)], -2)
+
+
+def laplace_single(r, z, r0, z0):
+    """int_0^{2pi} dphi / (4 pi rho) = K(m) / (pi sqrt(Q)).  Returns (value, logc)."""
+    g = _geometry(r, z, r0, z0)
+    U = _u_integrals(g, {1: 0})
+    v, lc = U[(0, 1)]
+    s = 1.0 / (4.0 * math.pi)
+    return s * v, s * lc
+
+
+def laplace_double(r, z, n_r, n_z, r0, z0):
+    """int n(phi) . grad_x [1/(4 pi rho)] dphi = -int (xh . n) / (4 pi rho^3) dphi.
+
+    xh . n = n_r (r - r0) + n_z (z - z0) + n_r r0 u.  Returns (value, logc).
+    """
+    g = _geometry(r, z, r0, z0)
+    n_r, n_z = jnp.asarray(n_r), jnp.asarray(n_z)
+    U = _u_integrals(g, {3: 1})
+    npoly = [n_r * g["d"] + n_z * g["dz"], n_r * g["r0"]]
+    v, lc = _pint(npoly, 3, U)
+    s = -1.0 / (4.0 * math.pi)
+    return s * v, s * lc
+
+
+def stokes_single(r, z, r0, z0):
+    """Ring Stokeslet M_ab = int e_a(0) . G(xh) . e_b(phi) dphi, a, b in {r, z}.
+
+    G_ij = delta_ij / rho + xh_i xh_j / rho^3 (no 1/(8 pi mu) prefactor).
+    Returns (M, logc), each with trailing dims (2, 2) indexed [a, b]
+    (a: target component, b: source component).
+    """
+    g = _geometry(r, z, r0, z0)
+    U = _u_integrals(g, {1: 1, 3: 2})
+    d, dz, r, r0 = g["d"], g["dz"], g["r"], g["r0"]
+    ar = [d, -r]  # xh . e_r(0)  = (r - r0) - r u
+    br = [d, r0]  # xh . e_r(phi) = (r - r0) + r0 u
+    c_rr = _pint([1.0, -1.0], 1, U)  # e_r(0) . e_r(phi) = 1 - u
+    a_rr = _pint(_pmul(ar, br), 3, U)
+    a_r = _pint(ar, 3, U)
+    b_r = _pint(br, 3, U)
+    u01 = U[(0, 1)]
+    u03 = U[(0, 3)]
+    parts = []
+    for i in range(2):  # 0: value, 1: logc
+        rr = c_rr[i] + a_rr[i]
+        rz = dz * a_r[i]
+        zr = dz * b_r[i]
+        zz = u01[i] + dz * dz * u03[i]
+        parts.append(_stack22(rr, rz, zr, zz))
+    return parts[0], parts[1]
+
+
+def stokes_double(r, z, n_r, n_z, r0, z0):
+    """Ring stresslet T_ab = int e_a(0)_i T_ijk(xh) e_b(phi)_j n_k(phi) dphi.
+
+    T_ijk = -6 xh_i xh_j xh_k / rho^5, n(phi) = n_r e_r(phi) + n_z e_z.
+    Returns (T, logc), each with trailing dims (2, 2) indexed [a, b].
+    """
+    g = _geometry(r, z, r0, z0)
+    n_r, n_z = jnp.asarray(n_r), jnp.asarray(n_z)
+    U = _u_integrals(g, {5: 3})
+    d, dz, r, r0 = g["d"], g["dz"], g["r"], g["r0"]
+    ar = [d, -r]
+    br = [d, r0]
+    npoly = [n_r * d + n_z * dz, n_r * r0]
+    rr = _pint(_pmul(_pmul(ar, br), npoly), 5, U)
+    rn = _pint(_pmul(ar, npoly), 5, U)
+    bn = _pint(_pmul(br, npoly), 5, U)
+    nn = _pint(npoly, 5, U)
+    parts = []
+    for i in range(2):
+        parts.append(
+            -6.0 * _stack22(rr[i], dz * rn[i], dz * bn[i], dz * dz * nn[i])
+        )
+    return parts[0], parts[1]

@@ -1,0 +1,72 @@
+"""Membrane mechanics: Helfrich bending force, tension force, surface divergence.
+
+Forces are densities exerted by the membrane on the fluid (DESIGN.md section 1),
+as (f_r, f_z) at the nodes. Signs: bending is minus the variation of
+E_b = 2 kappa int H^2 dA, a tense sphere (zeta > 0) is pulled inward.
+"""
+from __future__ import annotations
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+
+from . import spectral
+from .geometry import Geometry, Shape, arc_derivative, geometry, surface_laplacian
+
+
+def bending_force(shape: Shape, chi):
+    """f_b = chi [2 Lap_s H + 4 H (H^2 - K)] n (seed eq. for f^m; Helfrich shape equation)."""
+    geo = geometry(shape)
+    magnitude = chi * (2.0 * surface_laplacian(geo.H, geo) + 4.0 * geo.H * (geo.H**2 - geo.K))
+    return magnitude * geo.n_r, magnitude * geo.n_z
+
+
+def bending_force_flat(x, chi):
+    """bending_force on the stacked coordinates x = [r, z] (for Jacobians); returns [f_r, f_z]."""
+    n1 = x.shape[-1] // 2
+    fr, fz = bending_force(Shape(x[:n1], x[n1:]), chi)
+    return jnp.concatenate([fr, fz])
+
+
+def tension_force(shape: Shape, zeta, geo: Geometry | None = None):
+    """f_t = grad_s zeta - 2 H zeta n = div_s(zeta P) (surface tension zeta)."""
+    geo = geometry(shape) if geo is None else geo
+    zeta_s = arc_derivative(zeta, geo.speed, odd=False)
+    magnitude = -2.0 * geo.H * zeta
+    return magnitude * geo.n_r + zeta_s * geo.t_r, magnitude * geo.n_z + zeta_s * geo.t_z
+
+
+@functools.lru_cache(maxsize=None)
+def _derivative_matrices(n: int):
+    alpha = spectral.nodes(n)
+    return (spectral.interpolation_matrix(n, alpha, odd=False, order=1),
+            spectral.interpolation_matrix(n, alpha, odd=True, order=1))
+
+
+def tension_matrix(geo: Geometry):
+    """Matrix T (2(n+1), n+1) with [f_r; f_z] = T zeta (the linear map of ``tension_force``)."""
+    n = geo.r.shape[-1] - 1
+    d_even = jnp.asarray(_derivative_matrices(n)[0])
+    ds = d_even / geo.speed[:, None]
+    top = jnp.diag(-2.0 * geo.H * geo.n_r) + geo.t_r[:, None] * ds
+    bottom = jnp.diag(-2.0 * geo.H * geo.n_z) + geo.t_z[:, None] * ds
+    return jnp.concatenate([top, bottom], axis=0)
+
+
+def divergence_matrix(geo: Geometry):
+    """Matrix Div (n+1, 2(n+1)) of div_s u = t . du/ds + u_r / r (2 du_r/ds on the axis)."""
+    n = geo.r.shape[-1] - 1
+    d_even, d_odd = (jnp.asarray(m) for m in _derivative_matrices(n))
+    pole = np.zeros(n + 1, dtype=bool)
+    pole[[0, -1]] = True
+    pole = jnp.asarray(pole)
+    r_safe = jnp.where(pole, 1.0, geo.r)
+    along_r = (geo.t_r / geo.speed)[:, None] * d_odd
+    hoop = jnp.where(pole[:, None], along_r, jnp.diag(jnp.where(pole, 0.0, 1.0 / r_safe)))
+    return jnp.concatenate([along_r + hoop, (geo.t_z / geo.speed)[:, None] * d_even], axis=1)
+
+
+def surface_divergence(shape: Shape, u_r, u_z):
+    """div_s u of an axisymmetric velocity field at the nodes."""
+    return divergence_matrix(geometry(shape)) @ jnp.concatenate([u_r, u_z])

@@ -1,0 +1,485 @@
+"""Stress-free (minimal Helfrich energy) vesicle shapes at fixed reduced volume.
+
+A deflated vesicle at rest takes the shape that minimises the bending energy
+E_b = 2 kappa int H^2 dA at fixed area A and volume V, i.e. at fixed reduced
+volume nu = 3 sqrt(4 pi) V / A^(3/2) (E_b is scale invariant). This module
+computes the up-down symmetric minimisers on the prolate and the oblate branch
+(Seifert, Berndl & Lipowsky 1991, spontaneous curvature zero), spectrally
+accurately and differentiably with respect to nu.
+
+Method
+------
+The generating curve, from the north pole (sigma = 0) to the south pole
+(sigma = 1), is described by its tangent angle as a function of the normalised
+arclength sigma = s / L:
+
+    psi(sigma) = pi sigma + sum_{k=1}^{M} c_k sin(2 k pi sigma),
+
+with t = (cos psi, -sin psi) (the convention of ``jaxves.geometry``), so that
+r(sigma) = L int_0^sigma cos psi and z(sigma) = -L int_0^sigma sin psi. Only even
+harmonics appear: psi(1 - sigma) = pi - psi(sigma), which is exactly the family
+of shapes mirror-symmetric about the equator. In it the closure r(1) = 0 holds
+identically, both poles are regular (psi extends to an odd function through
+each pole), and the parametrisation is equal-arclength by construction, so
+there is no tangential (reparametrisation) degeneracy: the only freedom left,
+the scale L, drops out of the scale-invariant energy (set L = 1 while solving).
+
+With rho = r / L,
+
+    E / (8 pi kappa) = (1/8) int_0^1 (psi' + sin psi / rho)^2 rho dsigma,
+    A = 2 pi L^2 int_0^1 rho dsigma,   V = pi L^3 int_0^1 rho^2 sin psi dsigma.
+
+By the mirror symmetry every integral is twice the one over [0, 1/2]; it is
+evaluated by Gauss-Legendre quadrature on Q points, rho at the same points by
+the exact integral of the degree Q-1 Legendre interpolant of cos psi (a dense
+"integration matrix"), so everything converges spectrally (cos psi is entire).
+
+The stationarity (KKT) conditions grad E - lambda grad nu = 0, nu(c) = nu0 are
+solved by Newton's method with exact JAX Jacobians (``optimistix.Newton``);
+lambda = dE*/dnu is the Lagrange multiplier. The initial guess is the
+tangent angle of the spheroid of the right branch whose reduced volume is nu
+(projected onto the M modes); below nu = 0.75 the solution is continued in nu
+from 0.75 with a tangent predictor (the spheroid is a poor guess for the
+discocyte-like oblate shapes). The final solve differentiates implicitly
+(``optimistix.ImplicitAdjoint``), so the shape and the energy are
+differentiable with respect to nu (under ``jax.grad`` and ``jax.jit``).
+
+The result is scaled to unit volume (equivalent radius 1), centred (equator at
+z = 0, north pole at +z) and sampled at the n + 1 equal-arclength nodes
+sigma_j = j / n (the ``alpha_j = pi j / n`` grid of ``jaxves.geometry``), with
+r = 0 exactly at the poles and exact mirror symmetry.
+"""
+from __future__ import annotations
+
+import functools
+import math
+import operator
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optimistix as optx
+
+from ._checks import check_range, is_concrete, require_x64
+from .geometry import Shape, aspect_ratio
+
+BRANCHES = ("prolate", "oblate")
+
+#: Reduced volumes for which the solver is validated: Newton converges to a
+#: strict local minimum within the up-down symmetric family, on the requested
+#: branch. It is the global minimiser (Seifert et al. 1991) for the prolate
+#: branch at nu >= 0.652 and the oblate branch for 0.592 <= nu <= 0.651; outside
+#: these it is metastable (prolate dumbbells below 0.652, discocytes below
+#: 0.592 where stomatocytes win). The oblate walls touch at the centre at
+#: nu ~ 0.51 (self-contact), hence its lower end; within 1e-5 of nu = 1 the
+#: vesicle is a sphere to 1e-5 in energy and the KKT system degenerates.
+SUPPORTED_RANGE = {"prolate": (0.55, 0.99999), "oblate": (0.52, 0.99999)}
+
+#: Smallest n accepted by ``stress_free_shape``: the sampled Shape's bending
+#: energy (geometry.bending_energy at n + 1 nodes) is within ~1e-8 of the
+#: converged minimum at n = 16 for nu >= 0.9; n = 32 gives ~1e-8 down to
+#: nu = 0.55 (tables in benchmarks/results/stress_free.md).
+MIN_N = 16
+
+_CONTINUATION_START = 0.75  # below this, continue in nu from here
+_CONTINUATION_STEPS = 12
+_MAX_NEWTON_STEPS = 40
+
+
+# --------------------------------------------------------------------------
+# Quadrature on [0, 1/2]
+# --------------------------------------------------------------------------
+@functools.lru_cache(maxsize=None)
+def _half_quadrature(q: int):
+    """Gauss-Legendre nodes/weights on [0, 1/2] and the cumulative-integral matrix.
+
+    ``C @ f`` is int_0^{sigma_i} p(s) ds for the degree q-1 interpolant p of the
+    samples f at the nodes (exact Legendre integration).
+    """
+    x, w = np.polynomial.legendre.leggauss(q)
+    vander = np.polynomial.legendre.legvander(x, q - 1)  # P_m(x_i)
+    to_coef = (2.0 * np.arange(q) + 1.0)[:, None] / 2.0 * (vander.T * w[None, :])
+    integ = np.zeros((q, q))
+    for m in range(q):
+        e = np.zeros(q)
+        e[m] = 1.0
+        integ[:, m] = np.polynomial.legendre.legval(x, np.polynomial.legendre.legint(e, lbnd=-1.0))
+    half = 0.5
+    sigma = (x + 1.0) * half / 2.0
+    return sigma, w * half / 2.0, (integ @ to_coef) * half / 2.0
+
+
+def default_modes(n: int) -> int:
+    """Number M of tangent-angle modes used for a given n: M = max(n // 4, 12).
+
+    M = 12 already converges the energy to ~1e-13 for nu >= 0.6 (both
+    branches); the sampled Shape's accuracy is then limited by n alone.
+    """
+    return max(n // 4, 12)
+
+
+def _default_quadrature(m: int) -> int:
+    return 2 * m + 48
+
+
+class _Model(eqx.Module):
+    """Energy, area, volume of the tangent-angle series (L = 1) on a fixed quadrature."""
+
+    sigma: np.ndarray
+    weights: np.ndarray
+    cumint: np.ndarray
+    sin_k: np.ndarray
+    dsin_k: np.ndarray
+
+    def __init__(self, m: int, q: int):
+        sigma, w, cum = _half_quadrature(q)
+        k = np.arange(1, m + 1)
+        arg = 2.0 * np.pi * sigma[:, None] * k[None, :]
+        self.sigma = sigma
+        self.weights = w
+        self.cumint = cum
+        self.sin_k = np.sin(arg)
+        self.dsin_k = 2.0 * np.pi * k[None, :] * np.cos(arg)
+
+    def parts(self, c):
+        psi = np.pi * self.sigma + self.sin_k @ c
+        dpsi = np.pi + self.dsin_k @ c
+        sin_psi = jnp.sin(psi)
+        rho = self.cumint @ jnp.cos(psi)
+        energy = 0.25 * jnp.sum(self.weights * (dpsi + sin_psi / rho) ** 2 * rho)
+        area = 4.0 * np.pi * jnp.sum(self.weights * rho)
+        volume = 2.0 * np.pi * jnp.sum(self.weights * rho**2 * sin_psi)
+        return energy, area, volume
+
+    def energy(self, c):
+        return self.parts(c)[0]
+
+    def reduced_volume(self, c):
+        _, area, volume = self.parts(c)
+        return 3.0 * math.sqrt(4.0 * math.pi) * volume / area**1.5
+
+    def kkt(self, y, nu0):
+        c, lam = y[:-1], y[-1]
+        grad_e = jax.grad(self.energy)(c)
+        grad_nu = jax.grad(self.reduced_volume)(c)
+        return jnp.concatenate([grad_e - lam * grad_nu, (self.reduced_volume(c) - nu0)[None]])
+
+
+# --------------------------------------------------------------------------
+# Initial guess: spheroid of the given reduced volume
+# --------------------------------------------------------------------------
+def spheroid_reduced_volume(q):
+    """Reduced volume of the spheroid with axial/equatorial semi-axis ratio q (closed form)."""
+    q = jnp.asarray(q, dtype=jnp.float64)
+    e2 = jnp.abs(1.0 - jnp.where(q >= 1.0, 1.0 / q**2, q**2))
+    e = jnp.sqrt(jnp.maximum(e2, 1e-30))
+    small = e2 < 1e-12
+    es = jnp.where(small, 0.5, e)
+    prolate_factor = jnp.where(small, 1.0, q * jnp.arcsin(es) / es)  # (c/b) arcsin(e)/e
+    oblate_factor = jnp.where(small, 1.0, (1.0 - es**2) * jnp.arctanh(es) / es)
+    area = 2.0 * np.pi * (1.0 + jnp.where(q >= 1.0, prolate_factor, oblate_factor))
+    volume = 4.0 / 3.0 * np.pi * q
+    return 3.0 * math.sqrt(4.0 * math.pi) * volume / area**1.5
+
+
+def _spheroid_aspect(nu, branch: str):
+    """Aspect ratio q of the spheroid of reduced volume nu on the branch (bisection in log q)."""
+    lo, hi = (0.0, math.log(50.0)) if branch == "prolate" else (math.log(0.01), 0.0)
+
+    def body(_, bounds):
+        a, b = bounds
+        mid = 0.5 * (a + b)
+        f = spheroid_reduced_volume(jnp.exp(mid)) - nu
+        # nu_sph decreases away from q = 1 on both sides
+        if branch == "prolate":
+            return jnp.where(f > 0, mid, a), jnp.where(f > 0, b, mid)
+        return jnp.where(f > 0, a, mid), jnp.where(f > 0, mid, b)
+
+    a, b = jax.lax.fori_loop(0, 80, body, (jnp.asarray(lo), jnp.asarray(hi)))
+    return jnp.exp(0.5 * (a + b))
+
+
+def _spheroid_coefficients(q, m: int, nquad: int = 256):
+    """Sine coefficients c_k of psi(sigma) - pi sigma for the spheroid x^2 + z^2/q^2 = 1."""
+    tq, wq, cum = _half_quadrature(nquad)  # nodes on [0, 1/2] -> t = pi tq in [0, pi/2]
+    t = np.pi * tq
+    w = np.pi * wq
+    cum = np.pi * cum
+    speed = jnp.sqrt(np.cos(t) ** 2 + q**2 * np.sin(t) ** 2)  # ds/dt
+    s = cum @ speed
+    total = 2.0 * jnp.sum(w * speed)
+    sig = s / total
+    psi = jnp.arctan2(q * np.sin(t), np.cos(t))
+    g = psi - np.pi * sig
+    k = np.arange(1, m + 1)
+    return 4.0 * jnp.sum((w * g * speed / total)[:, None] * jnp.sin(2.0 * np.pi * sig[:, None] * k[None, :]), axis=0)
+
+
+# --------------------------------------------------------------------------
+# The solver
+# --------------------------------------------------------------------------
+class StressFreeSolution(eqx.Module):
+    """Converged tangent-angle solution (L = 1 units) and diagnostics.
+
+    coefficients: c_1..c_M of psi(sigma) = pi sigma + sum c_k sin(2 k pi sigma).
+    multiplier: the Lagrange multiplier lambda = dE*/dnu.
+    energy: E / (8 pi kappa) of the minimiser.
+    reduced_volume: nu of the solution (= the requested nu to ~1e-15).
+    residual: max |KKT residual| at the returned point.
+    converged: Newton reported success (every continuation step included).
+    num_steps: Newton steps of the final solve.
+    min_curvature: smallest eigenvalue of the Hessian of the Lagrangian
+        restricted to the tangent space of the constraint (> 0: strict local
+        minimum within the symmetric family).
+    lead_coefficient: c_1 without gradient (> 0 prolate, < 0 oblate).
+    """
+
+    coefficients: jax.Array
+    multiplier: jax.Array
+    energy: jax.Array
+    reduced_volume: jax.Array
+    residual: jax.Array
+    converged: jax.Array
+    num_steps: jax.Array
+    min_curvature: jax.Array
+    lead_coefficient: jax.Array
+
+
+def _reduced_hessian_min_eig(model: _Model, c, lam):
+    hess = jax.hessian(model.energy)(c) - lam * jax.hessian(model.reduced_volume)(c)
+    g = jax.grad(model.reduced_volume)(c)
+    qmat, _ = jnp.linalg.qr(g[:, None], mode="complete")
+    z = qmat[:, 1:]
+    return jnp.min(jnp.linalg.eigvalsh(z.T @ hess @ z))
+
+
+@functools.lru_cache(maxsize=None)
+def _solver(m: int, q: int, branch: str, tol: float):
+    """Jitted solve nu -> StressFreeSolution for static sizes (cached)."""
+    model = _Model(m, q)
+    newton = optx.Newton(rtol=tol, atol=tol)
+
+    def multiplier_guess(c):
+        ge = jax.grad(model.energy)(c)
+        gn = jax.grad(model.reduced_volume)(c)
+        return jnp.dot(ge, gn) / jnp.dot(gn, gn)
+
+    def solve(nu):
+        nu = jnp.asarray(nu, dtype=jnp.float64)
+        nu_c = jax.lax.stop_gradient(nu)
+        nu_start = jnp.maximum(nu_c, _CONTINUATION_START)
+        c0 = _spheroid_coefficients(_spheroid_aspect(nu_start, branch), m)
+        y0 = jnp.concatenate([c0, multiplier_guess(c0)[None]])
+        first = optx.root_find(model.kkt, newton, y0, args=nu_start, max_steps=_MAX_NEWTON_STEPS, throw=False)
+        ok0 = first.result == optx.RESULTS.successful
+
+        def continuation(carry, frac):
+            y, nu_prev, ok = carry
+            nu_next = nu_start + (nu_c - nu_start) * frac
+            jac = jax.jacfwd(model.kkt)(y, nu_prev)
+            tangent = jnp.linalg.solve(jac, jnp.zeros_like(y).at[-1].set(1.0))  # dy/dnu
+            pred = y + tangent * (nu_next - nu_prev)
+            sol = optx.root_find(model.kkt, newton, pred, args=nu_next, max_steps=_MAX_NEWTON_STEPS, throw=False)
+            return (sol.value, nu_next, ok & (sol.result == optx.RESULTS.successful)), None
+
+        fracs = jnp.arange(1, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
+        (y_cont, _, ok_cont), _ = jax.lax.scan(continuation, (first.value, nu_start, ok0), fracs)
+        y_cont = jax.lax.stop_gradient(y_cont)
+        final = optx.root_find(model.kkt, newton, y_cont, args=nu, max_steps=_MAX_NEWTON_STEPS, throw=False,
+                               adjoint=optx.ImplicitAdjoint())
+        y = final.value
+        c, lam = y[:-1], y[-1]
+        y_ng = jax.lax.stop_gradient(y)
+        residual = jnp.max(jnp.abs(model.kkt(y_ng, jax.lax.stop_gradient(nu))))
+        return StressFreeSolution(
+            coefficients=c,
+            multiplier=lam,
+            energy=model.energy(c),
+            reduced_volume=model.reduced_volume(c),
+            residual=residual,
+            converged=ok_cont & (final.result == optx.RESULTS.successful),
+            num_steps=final.stats["num_steps"],
+            min_curvature=_reduced_hessian_min_eig(model, y_ng[:-1], y_ng[-1]),
+            lead_coefficient=y_ng[0],
+        )
+
+    return jax.jit(solve)
+
+
+@functools.lru_cache(maxsize=None)
+def _sampler(m: int, q: int, n: int):
+    """Jitted c -> (r, z) at sigma_j = j / n, unit volume, equator at z = 0 (cached)."""
+    model = _Model(m, q)
+    x, w = np.polynomial.legendre.leggauss(q)
+    x01, w01 = (x + 1.0) / 2.0, w / 2.0  # Gauss-Legendre on [0, 1]
+    half = n // 2
+    sig = np.arange(half + 1) / n  # 0 .. 1/2
+    k = np.arange(1, m + 1)
+    # r_j = sig_j int_0^1 cos psi(sig_j x) dx ; z_j = (1/2 - sig_j) int_0^1 sin psi(sig_j + (1/2 - sig_j) x) dx
+    s_r = sig[:, None] * x01[None, :]
+    s_z = sig[:, None] + (0.5 - sig[:, None]) * x01[None, :]
+    sin_r = np.sin(2.0 * np.pi * s_r[..., None] * k)
+    sin_z = np.sin(2.0 * np.pi * s_z[..., None] * k)
+
+    def sample(c):
+        _, _, volume = model.parts(c)
+        scale = (4.0 * np.pi / 3.0 / volume) ** (1.0 / 3.0)  # L giving unit volume
+        r_half = scale * sig * (jnp.cos(np.pi * s_r + sin_r @ c) @ w01)
+        z_half = scale * (0.5 - sig) * (jnp.sin(np.pi * s_z + sin_z @ c) @ w01)
+        r_half = r_half.at[0].set(0.0)
+        z_half = z_half.at[-1].set(0.0)
+        r = jnp.concatenate([r_half, r_half[-2::-1]])
+        z = jnp.concatenate([z_half, -z_half[-2::-1]])
+        return r, z
+
+    return jax.jit(sample)
+
+
+# --------------------------------------------------------------------------
+# Validation and public API
+# --------------------------------------------------------------------------
+def _check_inputs(nu, branch, n, modes, tol):
+    require_x64()
+    if branch not in BRANCHES:
+        raise ValueError(f"branch = {branch!r} is not one of {BRANCHES}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % 4:
+        raise ValueError(
+            f"n = {n!r} must be an integer multiple of 4 and >= {MIN_N} "
+            f"(n = {MIN_N} gives ~1e-8 accuracy of the sampled shape's bending energy for nu >= 0.9; "
+            f"use n >= 32 for that accuracy down to nu = 0.55)"
+        )
+    if modes is not None and (isinstance(modes, bool) or not isinstance(modes, (int, np.integer)) or not 2 <= modes <= 256):
+        raise ValueError(f"modes = {modes!r} must be an integer in [2, 256] (or None for max(n // 4, 12))")
+    if not isinstance(tol, (int, float)) or not math.isfinite(tol) or not 1e-16 <= tol <= 1e-6:
+        raise ValueError(f"tol = {tol!r} must be a finite number in [1e-16, 1e-6]")
+    if is_concrete(nu):
+        arr = np.asarray(nu)
+        if arr.ndim != 0:
+            raise ValueError(f"nu must be a scalar, got shape {arr.shape}")
+        if np.issubdtype(arr.dtype, np.floating) and arr.dtype != np.float64:
+            raise TypeError(f"nu has dtype {arr.dtype}; pass a float64 value")
+        check_range("nu", nu, 0.0, 1.0, low_open=True, high_open=True)
+        lo, hi = SUPPORTED_RANGE[branch]
+        if not lo <= float(arr) <= hi:
+            other = ", ".join(f"{b}: [{a}, {c}]" for b, (a, c) in SUPPORTED_RANGE.items())
+            raise ValueError(
+                f"nu = {float(arr)} is outside the supported range [{lo}, {hi}] of the {branch} branch "
+                f"(supported: {other}). Below these the minimiser is not an up-down symmetric "
+                f"{branch} shape (stomatocytes, self-contact, or no convergence); at nu = 1 the "
+                f"vesicle is a sphere (use jaxves.sphere)"
+            )
+    elif getattr(nu, "ndim", 0) != 0:
+        raise ValueError(f"nu must be a scalar, got shape {nu.shape}")
+
+
+def _sizes(n, modes):
+    m = default_modes(n) if modes is None else operator.index(modes)
+    return m, _default_quadrature(m)
+
+
+def solve_stress_free(nu, branch: str = "prolate", n: int = 64, modes: int | None = None,
+                      tol: float = 1e-13, check: bool = True) -> StressFreeSolution:
+    """Solve the KKT system for the stress-free shape; return coefficients and diagnostics.
+
+    Raises RuntimeError (for concrete nu, when ``check``) if Newton did not
+    converge or converged to a point that is not a local minimum on the branch.
+    """
+    _check_inputs(nu, branch, n, modes, tol)
+    m, q = _sizes(n, modes)
+    sol = _solver(m, q, branch, float(tol))(nu)
+    if check:
+        diagnostics = _concrete_diagnostics(sol)
+        if diagnostics is not None:
+            _raise_if_failed(*diagnostics, nu, branch, tol)
+        else:  # under jit: a runtime check (raises an equinox RuntimeError when the program runs)
+            sign = 1.0 if branch == "prolate" else -1.0
+            bad = ~sol.converged | ~(sol.residual <= 1e3 * tol) | (sign * sol.lead_coefficient <= 0) \
+                | ~(sol.min_curvature > 0)
+            msg = f"stress-free Newton solve failed (no convergence, or not a local minimum on the {branch} branch)"
+            sol = eqx.tree_at(lambda s: (s.coefficients, s.energy), sol,
+                              (eqx.error_if(sol.coefficients, bad, msg), eqx.error_if(sol.energy, bad, msg)))
+    return sol
+
+
+def _concrete_diagnostics(sol: StressFreeSolution):
+    """(residual, converged, c1, min_curvature) as Python values, or None under jit tracing."""
+    try:
+        return (float(sol.residual), bool(sol.converged), float(sol.lead_coefficient),
+                float(sol.min_curvature))
+    except jax.errors.ConcretizationTypeError:
+        return None
+
+
+def _raise_if_failed(residual, converged, c1, min_curvature, nu, branch: str, tol: float):
+    nu_text = f"{float(nu)}" if is_concrete(nu) else "(traced)"
+    if not converged or not math.isfinite(residual) or residual > 1e3 * tol:
+        raise RuntimeError(
+            f"stress-free Newton solve did not converge for nu = {nu_text}, branch = {branch!r}: "
+            f"KKT residual {residual:.3e} (tolerance {tol:g}, converged flag {converged})"
+        )
+    if (c1 <= 0.0) if branch == "prolate" else (c1 >= 0.0):
+        raise RuntimeError(
+            f"stress-free solve for nu = {nu_text} converged (residual {residual:.3e}) to a shape off the "
+            f"{branch} branch (c_1 = {c1:.4g})"
+        )
+    if not min_curvature > 0.0:
+        raise RuntimeError(
+            f"stress-free solve for nu = {nu_text}, branch = {branch!r} converged (residual {residual:.3e}) "
+            f"to a stationary point that is not a local minimum (reduced Hessian eigenvalue "
+            f"{min_curvature:.3e})"
+        )
+
+
+def stress_free_shape(nu, branch: str = "prolate", n: int = 64, modes: int | None = None,
+                      tol: float = 1e-13) -> Shape:
+    """Minimum of the Helfrich energy at reduced volume ``nu`` on the prolate or oblate branch.
+
+    Args:
+        nu: reduced volume; the prolate branch is supported for nu in
+            ``SUPPORTED_RANGE['prolate']`` ([0.55, 0.99999]), the oblate for
+            ``SUPPORTED_RANGE['oblate']`` ([0.52, 0.99999]). May be a JAX tracer
+            (the result is differentiable with respect to nu).
+        branch: 'prolate' (aspect ratio > 1) or 'oblate' (< 1).
+        n: number of intervals of the returned Shape (n + 1 nodes, equal
+            arclength, poles included); a multiple of 4, >= MIN_N.
+        modes: number M of tangent-angle modes (default max(n // 4, 12)).
+        tol: Newton tolerance on the KKT residual.
+
+    Returns:
+        Shape with unit volume (equivalent radius 1), equator at z = 0, north
+        pole at +z, exactly mirror-symmetric, nodes at equal arclength.
+    """
+    sol = solve_stress_free(nu, branch, n, modes, tol)
+    m, q = _sizes(n, modes)
+    r, z = _sampler(m, q, n)(sol.coefficients)
+    return Shape(r, z)
+
+
+def stress_free_energy(nu, branch: str = "prolate", n: int = 64, modes: int | None = None,
+                       tol: float = 1e-13):
+    """Minimal bending energy E_b / (8 pi kappa) at reduced volume nu on the branch.
+
+    Computed from the tangent-angle series with its own Gauss-Legendre
+    quadrature (independent of the sampling n except through the default M = max(n // 4, 12)).
+    Differentiable: d/dnu equals the Lagrange multiplier.
+    """
+    return solve_stress_free(nu, branch, n, modes, tol).energy
+
+
+def branch_table(nus, branch: str = "prolate", n: int = 64, modes: int | None = None,
+                 tol: float = 1e-13) -> dict:
+    """Energy, aspect ratio and dE/dnu over a list of reduced volumes (numpy arrays)."""
+    nus = [float(v) for v in np.atleast_1d(np.asarray(nus, dtype=np.float64))]
+    for v in nus:
+        _check_inputs(v, branch, n, modes, tol)
+    energy, aspect, mult = [], [], []
+    for v in nus:
+        sol = solve_stress_free(v, branch, n, modes, tol)
+        m, q = _sizes(n, modes)
+        shape = Shape(*_sampler(m, q, n)(sol.coefficients))
+        energy.append(float(sol.energy))
+        aspect.append(float(aspect_ratio(shape)))
+        mult.append(float(sol.multiplier))
+    return {"nu": np.asarray(nus), "energy": np.asarray(energy), "aspect_ratio": np.asarray(aspect),
+            "dE_dnu": np.asarray(mult), "branch": branch}

@@ -1,0 +1,112 @@
+"""Spectral calculus on the generating-curve grid alpha_j = pi j / n, j = 0..n.
+
+The generating curve runs from the north pole (alpha = 0) to the south pole
+(alpha = pi). Fields are sampled on the n + 1 equispaced nodes *including* the
+poles. A scalar field f(alpha) on the surface of revolution extends to a smooth
+2 pi-periodic **even** function (f(-alpha) = f(alpha)); the radial coordinate
+r and radial vector components extend as **odd** functions (they vanish on the
+axis). On the 2n-point periodic extension, every operation below is a
+trigonometric (Fourier) operation, hence spectrally accurate for smooth shapes:
+this is the sine/cosine series r = sum a_k sin(k alpha), z = sum b_k cos(k alpha)
+of DESIGN.md section 2, evaluated through the FFT.
+
+Parity is passed as ``odd=True/False``. Functions are pure and jittable.
+"""
+from __future__ import annotations
+
+import numpy as np
+import jax.numpy as jnp
+
+
+def nodes(n: int) -> np.ndarray:
+    """The n + 1 grid angles alpha_j = pi j / n (north pole first)."""
+    return np.pi * np.arange(n + 1) / n
+
+
+def extend(f, odd: bool):
+    """Periodic extension of samples f_0..f_n to 2n points (even or odd)."""
+    interior = f[..., -2:0:-1]
+    return jnp.concatenate([f, -interior if odd else interior], axis=-1)
+
+
+def _coefficients(f, odd: bool):
+    """rfft coefficients F_k, k = 0..n, of the 2n-point extension."""
+    return jnp.fft.rfft(extend(f, odd), axis=-1)
+
+
+def derivative(f, odd: bool, order: int = 1):
+    """d^order f / d alpha^order at the nodes (result has the opposite parity if order is odd).
+
+    Multiplies the Fourier coefficients by (i k)^order; the Nyquist mode is
+    dropped for odd orders (its derivative vanishes at the nodes).
+    """
+    n = f.shape[-1] - 1
+    k = jnp.arange(n + 1)
+    mult = (1j * k) ** order
+    if order % 2 == 1:
+        mult = mult.at[n].set(0.0)
+    return jnp.fft.irfft(_coefficients(f, odd) * mult, n=2 * n, axis=-1)[..., : n + 1]
+
+
+def _series_weights(n: int):
+    """Weights w_k of Re(F_k e^{ik alpha}) in the interpolant (1/2n) sum_k w_k Re(...)."""
+    w = np.full(n + 1, 2.0)
+    w[0] = 1.0
+    w[n] = 1.0
+    return w / (2 * n)
+
+
+def evaluate(f, alpha, odd: bool, order: int = 0):
+    """The trigonometric interpolant of f (or its derivative) at arbitrary angles.
+
+    f has shape (n+1,); alpha any shape; the result has the shape of alpha.
+    """
+    n = f.shape[-1] - 1
+    coef = _coefficients(f, odd) * _series_weights(n)
+    k = jnp.arange(n + 1)
+    phase = jnp.exp(1j * k * jnp.asarray(alpha)[..., None]) * (1j * k) ** order
+    return jnp.real(phase @ coef)
+
+
+def interpolation_matrix(n: int, alpha: np.ndarray, odd: bool, order: int = 0) -> np.ndarray:
+    """Dense matrix M with (M @ f) = d^order f/d alpha^order evaluated at ``alpha`` (numpy, built once)."""
+    eye = np.eye(n + 1)
+    ext = np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
+    coef = np.fft.rfft(ext, axis=1) * _series_weights(n)  # (n+1 basis, n+1 k)
+    k = np.arange(n + 1)
+    phase = np.exp(1j * k * np.asarray(alpha)[:, None]) * (1j * k) ** order
+    return np.real(phase @ coef.T)
+
+
+def odd_quadrature_weights(n: int) -> np.ndarray:
+    """Weights W with int_0^pi f d alpha = W . f for f odd about both poles.
+
+    Exact for f = sum_{k<n} b_k sin(k alpha): a Clenshaw-Curtis/Fejer rule in
+    x = cos(alpha). Integrands of surface integrals (r ds, r^2 dz, ...) are odd.
+    """
+    eye = np.eye(n + 1)
+    ext = np.concatenate([eye, -eye[:, -2:0:-1]], axis=1)
+    coef = np.fft.rfft(ext, axis=1) * _series_weights(n)
+    k = np.arange(1, n + 1)
+    integral_of_mode = (np.exp(1j * k * np.pi) - 1.0) / (1j * k)
+    w = np.real(coef[:, 1:] @ integral_of_mode)
+    w[0] = w[-1] = 0.0
+    return w
+
+
+def cumulative_integral(f, alpha, odd: bool):
+    """int_0^alpha f(a) da for the interpolant of f (any parity), at angles ``alpha``."""
+    n = f.shape[-1] - 1
+    coef = _coefficients(f, odd) * _series_weights(n)
+    k = jnp.arange(1, n + 1)
+    alpha = jnp.asarray(alpha)
+    modes = (jnp.exp(1j * k * alpha[..., None]) - 1.0) / (1j * k)
+    return jnp.real(coef[0]) * alpha + jnp.real(modes @ coef[1:])
+
+
+def lowpass(f, odd: bool, strength: float = 36.0, order: int = 36):
+    """Exponential spectral filter exp(-strength (k/n)^order) (Hou & Li 2007)."""
+    n = f.shape[-1] - 1
+    k = jnp.arange(n + 1) / n
+    sigma = jnp.exp(-strength * k**order)
+    return jnp.fft.irfft(_coefficients(f, odd) * sigma, n=2 * n, axis=-1)[..., : n + 1]

@@ -1,0 +1,172 @@
+"""Tests for jaxves.elliptic against scipy.special (which takes m = k^2).
+
+Tolerance: scipy's ellipk/ellipkm1/ellipe (cephes polynomial approximations)
+are accurate to a few ulp (~2e-16 relative); the AGM here is also a few ulp
+(measured max 4.4e-16).  2e-14 (~100 ulp) leaves a wide margin for both while
+still catching any lost digit from cancellation (e.g. E = K(1 - S) near m = 1
+would give ~K eps ~ 1e-13 at m1 = 1e-300).
+"""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+import scipy.special as sp
+
+from jaxves.elliptic import (
+    ellip_core,
+    ellipe,
+    ellipk,
+    ellipke_from_m1,
+    log_parts,
+    regular_parts,
+)
+
+RTOL = 2e-14
+
+# jit everything once: op-by-op dispatch of the unrolled AGM is slow in tests
+ellipke_from_m1 = jax.jit(ellipke_from_m1)
+ellipk = jax.jit(ellipk)
+ellipe = jax.jit(ellipe)
+log_parts = jax.jit(log_parts)
+regular_parts = jax.jit(regular_parts)
+ellip_core = jax.jit(ellip_core, static_argnums=1)
+
+
+def _m1_grid():
+    tiny = 10.0 ** -np.arange(300.0, 0.0, -0.5)  # 1e-300 ... 0.3
+    mid = np.linspace(0.0, 1.0, 401)[1:]  # up to m1 = 1 (m = 0)
+    m_small = 10.0 ** -np.arange(16.0, 0.0, -1.0)  # m -> 0 (m1 -> 1)
+    return np.concatenate([tiny, mid, 1.0 - m_small, [1.0]])
+
+
+def _ref_ke(m1):
+    m = 1.0 - m1
+    k = np.where(m1 < 0.5, sp.ellipkm1(m1), sp.ellipk(m))
+    e = sp.ellipe(m)
+    return k, e
+
+
+def test_values_vs_scipy():
+    m1 = _m1_grid()
+    k, e = ellipke_from_m1(jnp.asarray(m1))
+    kref, eref = _ref_ke(m1)
+    assert np.all(np.isfinite(k)) and np.all(np.isfinite(e))
+    assert np.max(np.abs(k / kref - 1)) <= RTOL
+    assert np.max(np.abs(e / eref - 1)) <= RTOL
+
+
+def test_specific_values():
+    k, e = ellipke_from_m1(jnp.asarray([1.0, 1e-300]))
+    assert abs(k[0] - math.pi / 2) <= 1e-16 and abs(e[0] - math.pi / 2) <= 1e-16
+    # K ~ ln 4 + (1/2)(-ln m1) as m1 -> 0, E -> 1
+    assert abs(k[1] / (math.log(4) + 0.5 * 300 * math.log(10)) - 1) <= RTOL
+    assert abs(e[1] - 1.0) <= 1e-15
+
+
+def test_wrappers_and_shapes():
+    m = np.linspace(0.0, 0.999, 37).reshape(37, 1) * np.ones((1, 3))
+    kk = ellipk(jnp.asarray(m))
+    ee = ellipe(jnp.asarray(m))
+    assert kk.shape == m.shape and ee.shape == m.shape
+    assert np.max(np.abs(kk / sp.ellipk(m) - 1)) <= RTOL
+    assert np.max(np.abs(ee / sp.ellipe(m) - 1)) <= RTOL
+    kj, ej = ellipke_from_m1(jnp.asarray(1.0 - m))
+    assert np.max(np.abs(kj / sp.ellipk(m) - 1)) <= RTOL
+    assert np.max(np.abs(ej / sp.ellipe(m) - 1)) <= RTOL
+
+
+def test_gradients_vs_formulas():
+    # m >= 1e-2 so that the reference (E - K)/(2m) does not itself cancel badly
+    m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -3.0), np.linspace(0.01, 0.99, 99)])
+    m = 1.0 - m1
+    kref, eref = _ref_ke(m1)
+    dk_dm = (eref - m1 * kref) / (2 * m * m1)
+    de_dm = (eref - kref) / (2 * m)
+    gk = jax.jit(jax.vmap(jax.grad(lambda x: ellipke_from_m1(x)[0])))(jnp.asarray(m1))
+    ge = jax.jit(jax.vmap(jax.grad(lambda x: ellipke_from_m1(x)[1])))(jnp.asarray(m1))
+    # d/dm1 = -d/dm; the reference formulas lose up to ~K/E digits -> 1e-13
+    assert np.all(np.isfinite(gk)) and np.all(np.isfinite(ge))
+    assert np.max(np.abs(-gk / dk_dm - 1)) <= 1e-13
+    assert np.max(np.abs(-ge / de_dm - 1)) <= 1e-13
+
+
+def test_gradient_at_m_zero():
+    # dK/dm = pi/8, dE/dm = -pi/8 at m = 0 (m1 = 1); must be finite (no sqrt(m))
+    gk = jax.grad(lambda x: ellipke_from_m1(x)[0])(1.0)
+    ge = jax.grad(lambda x: ellipke_from_m1(x)[1])(1.0)
+    assert abs(-gk - math.pi / 8) <= 1e-15
+    assert abs(-ge + math.pi / 8) <= 1e-15
+    gk = jax.grad(lambda m: ellipk(m))(0.0)
+    ge = jax.grad(lambda m: ellipe(m))(0.0)
+    assert abs(gk - math.pi / 8) <= 1e-15 and abs(ge + math.pi / 8) <= 1e-15
+
+
+def test_log_parts_vs_scipy():
+    m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -1.0), np.linspace(0.0, 0.99, 100)])
+    kl, el = log_parts(jnp.asarray(m1))
+    assert np.max(np.abs(kl / (sp.ellipk(m1) / math.pi) - 1)) <= RTOL
+    # El = (K(m1) - E(m1))/pi ~ m1/4: the scipy difference cancels for small m1,
+    # so compare there with the B&F series (1/2) sum a_{j-1} a_j m1^j.
+    big = m1 >= 1e-2
+    elref = (sp.ellipk(m1[big]) - sp.ellipe(m1[big])) / math.pi
+    assert np.max(np.abs(el[big] / elref - 1)) <= 1e-13
+    x = m1[~big]
+    a = [1.0]
+    for j in range(1, 12):
+        a.append(a[-1] * (2 * j - 1) / (2 * j))
+    elser = 0.5 * sum(a[j - 1] * a[j] * x**j for j in range(1, 12))
+    pos = x > 0
+    assert np.all(np.asarray(el[~big])[~pos] == 0.0)
+    assert np.max(np.abs(el[~big][pos] / elser[pos] - 1)) <= RTOL
+
+
+def test_regular_parts_limits_and_smoothness():
+    m1 = np.concatenate([[0.0], 10.0 ** -np.arange(300.0, 7.0, -1.0)])
+    kr, er = regular_parts(jnp.asarray(m1))
+    ln4 = math.log(4.0)
+    # Kr = ln4 + (ln4 - 1) m1/4 + O(m1^2), Er = 1 + (ln4 - 1/2) m1/2 + O(m1^2)
+    assert np.max(np.abs(kr - (ln4 + (ln4 - 1) * m1 / 4))) <= 1e-15
+    assert np.max(np.abs(er - (1 + (ln4 - 0.5) * m1 / 2))) <= 1e-15
+    # against the scipy-based definition K - Kl (-ln m1) where it is well conditioned
+    x = np.linspace(1e-3, 0.9, 200)
+    kr, er = regular_parts(jnp.asarray(x))
+    lg = -np.log(x)
+    k, e = _ref_ke(x)
+    krr = k - sp.ellipk(x) / math.pi * lg
+    err = e - (sp.ellipk(x) - sp.ellipe(x)) / math.pi * lg
+    assert np.max(np.abs(kr - krr)) <= 5e-15 * np.max(np.abs(k))
+    assert np.max(np.abs(er - err)) <= 5e-15 * np.max(np.abs(k))
+    # continuity across the series / difference switch at m1 = 1e-2
+    sw = jnp.asarray([1e-2 * (1 - 1e-13), 1e-2])
+    kr, er = regular_parts(sw)
+    assert abs(kr[1] - kr[0]) <= 1e-15 and abs(er[1] - er[0]) <= 1e-15
+
+
+def test_regular_parts_smooth_gradient():
+    # Kr, Er analytic in m1: derivatives finite and bounded as m1 -> 0
+    # d Kr/d m1 -> (ln4 - 1)/4, d Er/d m1 -> (ln4 - 1/2)/2
+    m1 = jnp.asarray([0.0, 1e-300, 1e-12, 1e-4, 0.3, 0.9])
+    gk = jax.jit(jax.vmap(jax.grad(lambda x: regular_parts(x)[0])))(m1)
+    ge = jax.jit(jax.vmap(jax.grad(lambda x: regular_parts(x)[1])))(m1)
+    assert np.all(np.isfinite(gk)) and np.all(np.isfinite(ge))
+    ln4 = math.log(4.0)
+    assert abs(gk[0] - (ln4 - 1) / 4) <= 1e-15 and abs(ge[0] - (ln4 - 0.5) / 2) <= 1e-15
+    assert np.all(np.abs(gk) < 10) and np.all(np.abs(ge) < 10)
+
+
+@pytest.mark.parametrize("m1max", [0.5, 0.9])
+def test_core_consistency(m1max):
+    m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -7.0), np.linspace(0.01, 1.0, 50)])
+    k, e, kl, el = ellip_core(jnp.asarray(m1), m1_max=m1max)
+    k2, e2 = ellipke_from_m1(jnp.asarray(m1))
+    np.testing.assert_array_equal(np.asarray(k), np.asarray(k2))
+    assert np.max(np.abs(e / e2 - 1)) <= 1e-15
+    ok = m1 <= m1max
+    kl2, el2 = log_parts(jnp.asarray(m1[ok]))
+    np.testing.assert_allclose(kl[ok], kl2, rtol=1e-15)
+    np.testing.assert_allclose(el[ok], el2, rtol=1e-15)
+    # gradients finite everywhere including m = 0
+    g = jax.jit(jax.vmap(jax.grad(lambda x: sum(ellip_core(x, m1max)))))(jnp.asarray(m1))
+    assert np.all(np.isfinite(g))

@@ -1,0 +1,443 @@
+"""Tests for jaxves.kernels (axisymmetric ring kernels).
+
+Reference: brute-force azimuthal quadrature of the 3-D kernels in numpy
+(Gauss-Legendre, 48 nodes per panel, panels graded geometrically away from
+phi = 0 starting at the peak width sqrt(P / (2 r r0)); spectrally accurate,
+checked against scipy.integrate.quad below).
+
+Tolerance: 1e-12 relative to the kernel scale S = int |integrand| dphi.  Any
+quadrature or closed-form evaluation has rounding error ~ eps * S (the value
+itself can be much smaller than S by cancellation, e.g. a double layer with
+xh . n changing sign around the ring), so |err| <= 1e-12 S is the meaningful
+"~1e-12 relative" test.  Measured errors are <= ~3e-14 S.
+"""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from scipy.integrate import quad
+
+import jaxves.kernels as kn
+from jaxves.kernels import (
+    laplace_double,
+    laplace_single,
+    log_window,
+    stokes_double,
+    stokes_single,
+)
+
+TOL = 1e-12
+
+# jitted kernels (op-by-op dispatch is slow)
+J_LS = jax.jit(laplace_single)
+J_LD = jax.jit(laplace_double)
+J_SS = jax.jit(stokes_single)
+J_SD = jax.jit(stokes_double)
+
+
+# ----------------------------------------------------------------- reference
+_GX, _GW = np.polynomial.legendre.leggauss(48)
+
+
+def _nodes(P, b):
+    w = math.sqrt(P / b) if b > 0 else math.pi
+    edges = [0.0]
+    h = min(w, math.pi) / 2
+    while edges[-1] + h < math.pi:
+        edges.append(edges[-1] + h)
+        h *= 1.6
+    edges.append(math.pi)
+    e = np.array(edges)
+    lo, hi = e[:-1, None], e[1:, None]
+    return (0.5 * (hi - lo) * _GX + 0.5 * (hi + lo)).ravel(), (0.5 * (hi - lo) * _GW).ravel()
+
+
+def _integrands(phi, r, z, nr, nz, r0, z0):
+    """3-D kernel integrands at azimuths phi: dict name -> (..., M) arrays."""
+    c, s = np.cos(phi), np.sin(phi)
+    # x - x0 with r cos(phi) - r0 written as (r - r0) - 2 r sin^2(phi/2): no
+    # cancellation near phi = 0 for nearly coincident points
+    xh = np.stack([(r - r0) - 2 * r * np.sin(0.5 * phi) ** 2, r * s, np.full_like(phi, z - z0)])
+    rho = np.sqrt(np.sum(xh * xh, axis=0))
+    n = np.stack([nr * c, nr * s, np.full_like(phi, nz)])
+    xn = np.sum(xh * n, axis=0)
+    one, zero = np.ones_like(phi), np.zeros_like(phi)
+    ea = [np.stack([one, zero, zero]), np.stack([zero, zero, one])]  # e_r(0), e_z
+    eb = [np.stack([c, s, zero]), ea[1]]  # e_r(phi), e_z
+    out = {
+        "ls": 1 / (4 * np.pi * rho),
+        "ld": -xn / (4 * np.pi * rho**3),
+        "ss": np.empty((2, 2) + phi.shape),
+        "sd": np.empty((2, 2) + phi.shape),
+    }
+    for i in range(2):
+        for j in range(2):
+            xa = np.sum(xh * ea[i], axis=0)
+            xb = np.sum(xh * eb[j], axis=0)
+            out["ss"][i, j] = np.sum(ea[i] * eb[j], axis=0) / rho + xa * xb / rho**3
+            out["sd"][i, j] = -6 * xa * xb * xn / rho**5
+    return out
+
+
+def reference(r, z, nr, nz, r0, z0):
+    """(values, scales): brute-force int_0^{2pi} f dphi and int |f| dphi."""
+    P = (r - r0) ** 2 + (z - z0) ** 2
+    phi, wt = _nodes(P, 2 * r * r0)
+    f = _integrands(phi, r, z, nr, nz, r0, z0)
+    val = {k: 2 * np.sum(wt * v, axis=-1) for k, v in f.items()}
+    sca = {k: 2 * np.sum(wt * np.abs(v), axis=-1) for k, v in f.items()}
+    return val, sca
+
+
+def _m1(r, z, r0, z0):
+    return ((r - r0) ** 2 + (z - z0) ** 2) / ((r + r0) ** 2 + (z - z0) ** 2)
+
+
+def _cases():
+    """(r, z, n_r, n_z, r0, z0) covering all regimes."""
+    rng = np.random.default_rng(1234)
+    out = []
+
+    def normal():
+        t = rng.uniform(0, 2 * np.pi)
+        return math.cos(t), math.sin(t)
+
+    for i in range(12):  # far / generic
+        out.append((rng.uniform(0.05, 2), rng.uniform(-1, 1), *normal(), rng.uniform(0.05, 2), rng.uniform(-1, 1)))
+    for target_m1 in [1e-6, 1e-6, 1e-6, 1e-9, 1e-12, 1e-4, 1e-2]:  # near
+        r0, z0 = rng.uniform(0.2, 2), rng.uniform(-1, 1)
+        ang = rng.uniform(0, 2 * np.pi)
+        eps = 2 * r0 * math.sqrt(target_m1)
+        out.append((r0 + eps * math.cos(ang), z0 + eps * math.sin(ang), *normal(), r0, z0))
+    for _ in range(3):  # near the axis
+        out.append((1e-6, rng.uniform(-1, 1), *normal(), rng.uniform(0.1, 2), rng.uniform(-1, 1)))
+        out.append((rng.uniform(0.1, 2), rng.uniform(-1, 1), *normal(), 1e-6, rng.uniform(-1, 1)))
+        out.append((1e-6, rng.uniform(-1, 1), *normal(), 2e-6, rng.uniform(-1, 1)))
+    for _ in range(2):  # on the axis
+        out.append((rng.uniform(0.1, 2), rng.uniform(-1, 1), *normal(), 0.0, rng.uniform(-1, 1)))
+        out.append((0.0, rng.uniform(-1, 1), *normal(), rng.uniform(0.1, 2), rng.uniform(-1, 1)))
+        out.append((0.0, 0.3, *normal(), 0.0, -0.2))
+    for target_m1 in [0.5, 0.5 * (1 - 1e-12), 0.5 * (1 + 1e-12), 0.45, 0.55, 0.2, 0.35]:  # around split
+        r0, z0 = rng.uniform(0.2, 2), rng.uniform(-1, 1)
+        # point on the ray z = z0 + t sin(a), r = r0 + t cos(a) with given m1
+        a = rng.uniform(-0.5 * np.pi, 0.5 * np.pi)
+        lo, hi = 0.0, 10 * r0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if _m1(r0 + mid * math.cos(a), z0 + mid * math.sin(a), r0, z0) < target_m1:
+                lo = mid
+            else:
+                hi = mid
+        out.append((r0 + lo * math.cos(a), z0 + lo * math.sin(a), *normal(), r0, z0))
+    return out
+
+
+CASES = _cases()
+
+
+def _eval_all(r, z, nr, nz, r0, z0):
+    a = [jnp.asarray(np.asarray(x, dtype=float)) for x in (r, z, nr, nz, r0, z0)]
+    return {
+        "ls": J_LS(a[0], a[1], a[4], a[5]),
+        "ld": J_LD(*a),
+        "ss": J_SS(a[0], a[1], a[4], a[5]),
+        "sd": J_SD(*a),
+    }
+
+
+def test_reference_against_scipy_quad():
+    """Sanity check of the graded Gauss-Legendre reference."""
+    for r, z, nr, nz, r0, z0 in [(1.0, 0.3, 0.6, 0.8, 0.7, 0.1), (1.001, 0.2, 0.0, 1.0, 1.0, 0.2005)]:
+        val, _ = reference(r, z, nr, nz, r0, z0)
+        P = (r - r0) ** 2 + (z - z0) ** 2
+        w = math.sqrt(P / (2 * r * r0))
+        pts = [x for x in (w, 10 * w, 100 * w) if x < math.pi]
+        for key, idx in [("ls", ()), ("ld", ()), ("ss", (0, 0)), ("sd", (1, 0))]:
+            f = lambda p: _integrands(np.array([p]), r, z, nr, nz, r0, z0)[key][idx][0]
+            q = 2 * quad(f, 0, math.pi, points=pts, epsabs=0, epsrel=1e-13, limit=200)[0]
+            assert abs(q - val[key][idx]) <= 1e-12 * abs(q)
+
+
+def test_kernels_vs_brute_force():
+    cols = list(zip(*CASES))
+    got = _eval_all(*cols)
+    worst = {}
+    for i, case in enumerate(CASES):
+        val, sca = reference(*case)
+        for key in val:
+            g = np.asarray(got[key][0][i])
+            err = np.max(np.abs(g - val[key]) / sca[key])
+            worst[key] = max(worst.get(key, 0.0), err)
+            assert err <= TOL, (key, case, err, _m1(case[0], case[1], case[4], case[5]))
+    # the real margin (informative; measured ~1e-14)
+    assert max(worst.values()) <= 1e-13, worst
+
+
+def test_laplace_single_closed_form():
+    # value = K(m) / (pi sqrt(Q)) exactly (scipy, m < 1/2 and m > 1/2)
+    import scipy.special as sp
+
+    r = np.array([0.3, 1.0, 1.0001, 2.0])
+    z = np.array([0.2, 0.5, -0.0002, 1.0])
+    r0, z0 = 1.0, 0.0
+    Q = (r + r0) ** 2 + (z - z0) ** 2
+    m1 = ((r - r0) ** 2 + (z - z0) ** 2) / Q
+    ref = sp.ellipkm1(m1) / (np.pi * np.sqrt(Q))
+    v, _ = J_LS(jnp.asarray(r), jnp.asarray(z), r0, z0)
+    np.testing.assert_allclose(v, ref, rtol=5e-15)
+
+
+def test_branches_agree_at_split():
+    """Closed form and trapezoid U(n, p) agree at m1 = M1_SPLIT to 1e-13."""
+    needed = {1: 3, 3: 3, 5: 3}
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(8):
+        r0, z0 = rng.uniform(0.2, 2), rng.uniform(-1, 1)
+        a = rng.uniform(-0.5 * np.pi, 0.5 * np.pi)
+        lo, hi = 0.0, 10 * r0
+        for _ in range(200):
+            mid = 0.5 * (lo + hi)
+            if _m1(r0 + mid * math.cos(a), z0 + mid * math.sin(a), r0, z0) < kn.M1_SPLIT:
+                lo = mid
+            else:
+                hi = mid
+        g = kn._geometry(r0 + lo * math.cos(a), z0 + lo * math.sin(a), r0, z0)
+        closed = kn._u_closed(g, needed, jnp.asarray(True))
+        trap = kn._u_trap(g, needed, jnp.asarray(False))
+        for key in closed:
+            e = abs(float(closed[key][0]) / float(trap[key]) - 1)
+            worst = max(worst, e)
+    assert worst <= 1e-13, worst
+
+
+def test_trapezoid_converged():
+    """N_TRAP points are converged at the worst point of the trapezoid branch (m = 1/2)."""
+    P, b = 2.0, 1.0  # r0 = 1: Q = 4, m1 = 1/2, m = 1/2
+    phi = 2 * np.pi * np.arange(2000) / 2000
+    u = 1 - np.cos(phi)
+    g = kn._geometry(*_point_with(P, b))
+    trap = kn._u_trap(g, {1: 3, 3: 3, 5: 3}, jnp.asarray(False))
+    Qv = float(g["Q"])
+    for (n, p), v in trap.items():
+        ref = 2 * np.pi * np.mean(u**n * (float(g["P"]) + float(g["b"]) * u) ** (-p / 2))
+        assert abs(float(v) / ref - 1) <= 2e-15
+    assert abs(float(g["P"]) / Qv - 0.5) < 1e-14
+
+
+def _point_with(P, b):
+    # r0 = 1, z0 = 0, source at (r, z) with 2 r = b and (r - 1)^2 + z^2 = P (Q = P + 2b)
+    r = b / 2.0
+    z = math.sqrt(P - (r - 1) ** 2)
+    return r, z, 1.0, 0.0
+
+
+# ------------------------------------------------------------ log coefficient
+def _circle_sources(t, R=0.4, c=(1.1, 0.25), a0=0.7):
+    """Points on a circle (the 'vesicle'), target at angle a0, sources at a0 + t."""
+    a = a0 + t
+    r, z = c[0] + R * np.cos(a), c[1] + R * np.sin(a)
+    return r, z, np.cos(a), np.sin(a), c[0] + R * math.cos(a0), c[1] + R * math.sin(a0)
+
+
+@pytest.mark.parametrize("key", ["ls", "ld", "ss", "sd"])
+def test_log_subtracted_part_is_smooth(key):
+    """value - logc (-ln m1) along the curve through the target is analytic in t.
+
+    Fit a degree-14 polynomial in t on [-0.1, 0.1] (t = 0 excluded) and
+    require a relative residual <= 1e-9; the raw value has a log singularity
+    and cannot be fitted (residual >> 1e-4), so the test is discriminating.
+    """
+    k = np.arange(1, 41)
+    tt = 0.1 * np.cos(np.pi * (k - 0.5) / 40)  # Chebyshev points, none at 0
+    r, z, nr, nz, r0, z0 = _circle_sources(tt)
+    got = _eval_all(r, z, nr, nz, r0 * np.ones_like(tt), z0 * np.ones_like(tt))
+    val, lc = (np.asarray(x) for x in got[key])
+    lg = -np.log(_m1(r, z, r0, z0))
+    smooth = val - lc * lg.reshape(lg.shape + (1,) * (val.ndim - 1))
+    V = np.polynomial.chebyshev.chebvander(tt / 0.1, 14)
+    for arr, must_fit in [(smooth, True), (val, False)]:
+        flat = arr.reshape(len(tt), -1)
+        scale = np.max(np.abs(flat), axis=0)
+        coef, *_ = np.linalg.lstsq(V, flat, rcond=None)
+        res = np.max(np.abs(V @ coef - flat), axis=0) / scale
+        if must_fit:
+            assert np.all(res <= 1e-9), res
+        elif key in ("ls", "ss"):
+            assert np.max(res) >= 1e-4, res
+    # the smooth part converges as t -> 0 from both sides to the same limit
+    ts = 10.0 ** -np.arange(3.0, 8.0)
+    for sgn in (1.0, -1.0):
+        r, z, nr, nz, r0, z0 = _circle_sources(sgn * ts)
+        got = _eval_all(r, z, nr, nz, r0 * np.ones_like(ts), z0 * np.ones_like(ts))
+        val, lc = (np.asarray(x) for x in got[key])
+        lg = -np.log(_m1(r, z, r0, z0))
+        sm = (val - lc * lg.reshape(lg.shape + (1,) * (val.ndim - 1))).reshape(len(ts), -1)
+        steps = np.max(np.abs(np.diff(sm, axis=0)), axis=1) / np.max(np.abs(sm))
+        # successive differences shrink ~ 10x per decade (O(t) convergence)
+        assert np.all(steps[1:] <= 0.2 * steps[:-1] + 1e-13), steps
+        assert steps[-1] <= 1e-6
+
+
+def test_log_coefficient_leading_behaviour():
+    r0, z0 = 0.8, 0.3
+    eps = 1e-6
+    r, z = r0 + eps * 0.6, z0 + eps * 0.8
+    Q = (r + r0) ** 2 + (z - z0) ** 2
+    _, lc = J_LS(r, z, r0, z0)
+    assert abs(float(lc) * 2 * np.pi * math.sqrt(Q) - 1) <= 1e-9
+    # ring Stokeslet: transverse 2-D Stokeslet, log coefficient I / r0
+    _, lc = J_SS(r, z, r0, z0)
+    np.testing.assert_allclose(np.asarray(lc) * r0, np.eye(2), atol=1e-6)
+    # numerical log coefficient from the values: (v(t) - v(t/10)) / (lg(t) - lg(t/10))
+    ts = np.array([1e-7, 1e-8])
+    for key in ("ls", "ss", "sd", "ld"):
+        rr, zz, nr, nz, rt, zt = _circle_sources(ts)
+        got = _eval_all(rr, zz, nr, nz, rt * np.ones(2), zt * np.ones(2))
+        v, lc = (np.asarray(x) for x in got[key])
+        lg = -np.log(_m1(rr, zz, rt, zt))
+        num = (v[0] - v[1]) / (lg[0] - lg[1])
+        np.testing.assert_allclose(num, lc[1], atol=1e-6 * np.max(np.abs(v[1])) + 1e-12)
+
+
+def test_window():
+    m1 = jnp.asarray([0.0, 0.1, 0.2, 0.3, 0.35, 0.45, 0.5, 0.7, 1.0, 3.0])
+    w = np.asarray(log_window(m1))
+    assert np.all(w[:3] == 1.0) and np.all(w[6:] == 0.0)
+    assert np.all((w[3:6] > 0) & (w[3:6] < 1)) and np.all(np.diff(w) <= 0)
+    assert abs(w[4] - 0.5) < 1e-15  # symmetric bump
+    g = jax.jit(jax.vmap(jax.grad(log_window)))(m1)
+    assert np.all(np.isfinite(g)) and np.all(np.asarray(g)[[0, 1, 2, 6, 7, 8, 9]] == 0.0)
+    # logc vanishes wherever the trapezoid branch is used
+    for case in CASES:
+        if _m1(case[0], case[1], case[4], case[5]) >= kn.M1_SPLIT:
+            got = _eval_all(*case)
+            for key in got:
+                assert np.all(np.asarray(got[key][1]) == 0.0)
+
+
+# ------------------------------------------------------------------ gradients
+def _scalar_fns():
+    """Scalar functions of x = (r, z, n_r, n_z, r0, z0), summing value and logc."""
+
+    def wrap(kernel, uses_n):
+        def f(x):
+            if uses_n:
+                v, lc = kernel(x[0], x[1], x[2], x[3], x[4], x[5])
+            else:
+                v, lc = kernel(x[0], x[1], x[4], x[5])
+            w = jnp.arange(1, v.size + 1, dtype=v.dtype).reshape(v.shape)  # weight components
+            return jnp.sum(w * v) + 0.37 * jnp.sum(w * lc)
+
+        return f
+
+    return {
+        "ls": wrap(laplace_single, False),
+        "ld": wrap(laplace_double, True),
+        "ss": wrap(stokes_single, False),
+        "sd": wrap(stokes_double, True),
+    }
+
+
+GRAD_POINTS = [
+    (1.3, 0.4, 0.6, 0.8, 0.5, -0.2),  # m small-ish, trapezoid
+    (0.2, 1.5, 0.6, -0.8, 1.7, -0.4),  # m small
+    (1.0 + 1.2e-3, 0.5 + 1.6e-3, 0.8, -0.6, 1.0, 0.5),  # m1 ~ 1e-6
+    (1.0 + 2e-2, 0.5 - 1e-2, 0.8, -0.6, 1.0, 0.5),  # m1 ~ 1e-4 (window = 1)
+    (1.0 + 0.45, 0.5 + 0.3, 0.0, 1.0, 1.0, 0.5),  # m1 ~ 0.07
+    (1.0 + 0.6, 0.5 + 1.0, 0.0, 1.0, 1.0, 0.5),  # m1 ~ 0.3, inside the window ramp
+    (0.9, 0.2, 0.6, 0.8, 0.0, -0.3),  # target on the axis
+    (0.0, 0.2, 0.0, 1.0, 0.8, -0.3),  # source on the axis
+    (0.0, 0.2, 0.0, 1.0, 0.0, -0.3),  # both on the axis
+    (1e-6, 0.2, 0.6, 0.8, 0.8, -0.3),  # near the axis
+]
+
+
+def _fd_grad(f, x, h):
+    """5-point central differences."""
+    g = np.zeros_like(x)
+    for i in range(len(x)):
+        e = np.zeros_like(x)
+        e[i] = h
+        fm2, fm1, fp1, fp2 = (float(f(jnp.asarray(x + s * e))) for s in (-2, -1, 1, 2))
+        g[i] = (fm2 - 8 * fm1 + 8 * fp1 - fp2) / (12 * h)
+    return g
+
+
+@pytest.mark.parametrize("key", ["ls", "ld", "ss", "sd"])
+def test_gradients_finite_and_match_fd(key):
+    f = jax.jit(_scalar_fns()[key])
+    gf = jax.jit(jax.grad(f))
+    for pt in GRAD_POINTS:
+        x = np.array(pt, dtype=float)
+        g = np.asarray(gf(jnp.asarray(x)))
+        assert np.all(np.isfinite(g)), (key, pt, g)
+        dist = math.hypot(x[0] - x[4], x[1] - x[5])
+        h = 1e-3 * min(dist, 1.0)
+        fd = _fd_grad(f, x, h)
+        # FD error: truncation (h/dist)^4 ~ 1e-12, rounding eps |f| / h
+        fscale = abs(float(f(jnp.asarray(x)))) / dist + np.max(np.abs(g))
+        np.testing.assert_allclose(g, fd, atol=1e-8 * fscale, err_msg=f"{key} {pt}")
+
+
+def test_gradients_finite_extreme():
+    """Finite gradients at m1 ~ 1e-12, exactly at the split, and across a batch."""
+    fns = _scalar_fns()
+    pts = [
+        (1.0 + 1e-6, 0.5, 0.6, 0.8, 1.0, 0.5 + 1e-6),
+        CASES[-7],  # m1 = 0.5 (bisection: just below)
+        CASES[-6],
+        CASES[-5],
+    ]
+    for key, f in fns.items():
+        gf = jax.jit(jax.grad(f))
+        for pt in pts:
+            g = np.asarray(gf(jnp.asarray(np.array(pt, dtype=float))))
+            assert np.all(np.isfinite(g)), (key, pt)
+    # batched gradient (sum over a target x source array) incl. axis points
+    t0 = np.linspace(0, np.pi, 9)
+    t = np.linspace(0, np.pi, 17)
+    r0, z0 = np.sin(t0)[:, None], np.cos(t0)[:, None]
+    r, z = np.sin(t)[None, :], np.cos(t)[None, :] + 1e-3  # near-coincident, r = 0 at ends
+    nr, nz = np.sin(t)[None, :], np.cos(t)[None, :]
+
+    def total(r, z, r0, z0):
+        out = 0.0
+        for k in (laplace_single, stokes_single):
+            v, lc = k(r, z, r0, z0)
+            out = out + jnp.sum(v) + jnp.sum(lc)
+        for k in (laplace_double, stokes_double):
+            v, lc = k(r, z, nr, nz, r0, z0)
+            out = out + jnp.sum(v) + jnp.sum(lc)
+        return out
+
+    gs = jax.jit(jax.grad(total, argnums=(0, 1, 2, 3)))(*(jnp.asarray(a) for a in (r, z, r0, z0)))
+    for g in gs:
+        assert np.all(np.isfinite(g))
+
+
+# ----------------------------------------------------------------- interface
+def test_broadcasting_and_shapes():
+    t0 = np.linspace(0.1, 3.0, 5)
+    t = np.linspace(0.0, np.pi, 7)
+    r0, z0 = np.sin(t0)[:, None], np.cos(t0)[:, None]
+    r, z = np.sin(t)[None, :], np.cos(t)[None, :]
+    nr, nz = np.sin(t)[None, :], np.cos(t)[None, :]
+    args = [jnp.asarray(a) for a in (r, z, nr, nz, r0, z0)]
+    v, lc = J_LS(args[0], args[1], args[4], args[5])
+    assert v.shape == lc.shape == (5, 7)
+    v, lc = J_LD(*args)
+    assert v.shape == lc.shape == (5, 7)
+    M, lc = J_SS(args[0], args[1], args[4], args[5])
+    assert M.shape == lc.shape == (5, 7, 2, 2)
+    T, lc = J_SD(*args)
+    assert T.shape == lc.shape == (5, 7, 2, 2)
+    # elementwise equals scalar evaluation
+    for i, j in [(0, 0), (2, 3), (4, 6)]:
+        Ts, _ = J_SD(r[0, j], z[0, j], nr[0, j], nz[0, j], r0[i, 0], z0[i, 0])
+        np.testing.assert_allclose(T[i, j], Ts, rtol=1e-14, atol=1e-14 * np.max(np.abs(Ts)))
+    # python scalars / ints accepted (non-jitted call)
+    v, _ = laplace_single(1, 0, 0, 1)
+    assert abs(float(v) - 1 / (2 * math.sqrt(2))) <= 1e-15  # 2 pi / (4 pi sqrt(2))
