@@ -1,0 +1,51 @@
+"""Stokes single/double layer operators against identities on closed surfaces."""
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxves
+from jaxves import geometry, quadrature, stokes
+
+
+@pytest.mark.parametrize("n", [16, 32, 64])
+def test_single_layer_of_constant_force_on_sphere(n):
+    """int_S G_ij dS = (16 pi a / 3) delta_ij for x0 on a sphere of radius a (uniform interior translation)."""
+    s = geometry.sphere(n, radius=1.3)
+    M = quadrature.stokes_single(quadrature.rule(n), s)
+    zero, one = jnp.zeros(n + 1), jnp.ones(n + 1)
+    u = M @ jnp.concatenate([zero, one])
+    np.testing.assert_allclose(u[: n + 1], 0.0, atol=1e-12)
+    np.testing.assert_allclose(u[n + 1:], 16 * np.pi * 1.3 / 3, rtol=1e-13)
+
+
+@pytest.mark.parametrize("q", [1.0, 1.8, 0.55])
+def test_single_layer_of_normal_vanishes(q):
+    """int G . n dA = 0 on any closed surface (incompressibility)."""
+    s = geometry.spheroid(q, 64)
+    geo = s.geometry()
+    u = quadrature.stokes_single(quadrature.rule(64), s) @ jnp.concatenate([geo.n_r, geo.n_z])
+    assert float(jnp.max(jnp.abs(u))) < 1e-10
+
+
+@pytest.mark.parametrize("q", [1.0, 1.6])
+def test_double_layer_of_translation(q):
+    """(1/8 pi) int T_ijk n_k dA = -delta_ij / 2 on the surface (rigid translation; Pozrikidis eq. 2.3.19)."""
+    s = geometry.spheroid(q, 64)
+    D = quadrature.stokes_double(quadrature.rule(64), s)
+    u = D @ jnp.concatenate([jnp.zeros(65), jnp.ones(65)]) / (8 * np.pi)
+    np.testing.assert_allclose(u[65:], -0.5, atol=1e-9)
+    np.testing.assert_allclose(u[:65], 0.0, atol=1e-9)
+
+
+def test_velocity_api_and_tense_sphere():
+    """A tense sphere pushes the fluid inward: f = -2 zeta n gives zero flow (uniform pressure jump)."""
+    s = geometry.sphere(32)
+    geo = s.geometry()
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=0.0, sigma_r=0.1)
+    ur, uz = stokes.velocity(s, (-2 * geo.n_r, -2 * geo.n_z), phys)
+    assert float(jnp.max(jnp.abs(ur)) + jnp.max(jnp.abs(uz))) < 1e-11
+    # a P2 normal force on the sphere: inward at the poles, outward at the equator -> oblate flow
+    p2 = 0.5 * (3 * s.z**2 - 1)
+    ur, uz = stokes.velocity(s, (-p2 * geo.n_r, -p2 * geo.n_z), phys)
+    un = ur * geo.n_r + uz * geo.n_z
+    assert float(un[0]) < 0 and float(un[16]) > 0
