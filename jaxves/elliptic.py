@@ -69,10 +69,12 @@ def ellip_core(m1, m1_max=_M1_LEGENDRE):
     (sum of positive terms), since K (1 - S) cancels as m -> 1.
     """
     m1 = jnp.asarray(m1)
-    k, s = _agm(m1, 1.0 - m1)
     m1c = jnp.minimum(m1, m1_max)
-    # complementary AGM at parameter m1c: b0 = sqrt(1 - m1c) >= sqrt(1/2), safe.
-    kp, sp = _agm(1.0 - m1c, m1c)
+    # both AGMs in one stacked pass: parameter m (b0^2 = m1) and the
+    # complementary one at parameter m1c (b0^2 = 1 - m1c >= 1 - m1_max, safe)
+    ks, ss = _agm(jnp.stack([m1, 1.0 - m1c]), jnp.stack([1.0 - m1, m1c]))
+    k, kp = ks[0], ks[1]
+    s, sp = ss[0], ss[1]
     e_direct = k * (1.0 - s)
     e_leg = k * sp + (0.5 * math.pi) / kp
     e = jnp.where(m1 < _M1_LEGENDRE, e_leg, e_direct)

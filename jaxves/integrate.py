@@ -175,8 +175,12 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     return new_state, output
 
 
-def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_ratio):
-    """Scan over frames (outer) of steps (inner): per-step scalars, per-frame fields."""
+def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_ratio, checkpoint=False):
+    """Scan over frames (outer) of steps (inner): per-step scalars, per-frame fields.
+
+    With checkpoint=True only the frame boundaries are stored for reverse mode
+    (memory ~ frames + steps_per_frame instead of steps).
+    """
 
     def inner(carry, x):
         return step(carry, x[0], x[1], physics, numerics, rule, unit_viscosity_ratio)
@@ -188,10 +192,32 @@ def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_rati
         scalars = {k: getattr(out, k) for k in ("t", "aspect_ratio", "pole_ratio", "tmp_pole", "area", "volume", "energy", "level")}
         return carry, (scalars, frame)
 
+    if checkpoint:
+        outer = jax.checkpoint(outer)
     return jax.lax.scan(outer, state, (dts, levels))
 
 
 run_frames = eqx.filter_jit(_frame_scan)
+
+
+def trajectory(shape: Shape, physics, pulse, t_end, n_steps, numerics, *, steps_per_frame: int = 1,
+               unit_viscosity_ratio: bool = True, checkpoint: bool = True):
+    """Pure, jittable, vmappable and differentiable simulation (no Python-side checks).
+
+    n_steps: static tuple of steps per pulse segment (``pulse.steps(t_end, dt)``);
+    each segment uses dt = length / n_steps, so results are smooth in the switch
+    times. Returns (final State, (per-step scalars dict of arrays (frames,
+    steps_per_frame), per-frame dict)). Steps past the end are padded with dt = 0
+    no-ops. unit_viscosity_ratio (static) must be False unless lam == 1.
+    """
+    _, dts, levels = pulse.step_times(t_end, n_steps)
+    total = int(sum(n_steps))
+    frames = -(-total // steps_per_frame)
+    pad = frames * steps_per_frame - total
+    dts = jnp.concatenate([dts, jnp.zeros(pad)]).reshape(frames, steps_per_frame)
+    levels = jnp.concatenate([levels, jnp.zeros(pad)]).reshape(frames, steps_per_frame)
+    rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
+    return _frame_scan(initial_state(shape), dts, levels, physics, numerics, rule, unit_viscosity_ratio, checkpoint)
 
 
 class SimulationError(RuntimeError):

@@ -1,0 +1,257 @@
+"""Save and load simulation results as self-describing NetCDF files (through xarray).
+
+One file holds a :class:`jaxves.diagnostics.Result` and everything needed to
+interpret or redraw it: the physical and numerical parameters, the pulse, the
+run's status and transition sequence, and the dimensional setup when there is
+one.
+
+Layout
+------
+Dimensions: ``step`` (one entry per time step, plus t = 0), ``frame`` (saved
+frames), ``node`` (n + 1 nodes from the north pole to the south pole) and
+``coord`` = ["r", "z"].
+
+Per step: t, aspect_ratio, pole_ratio, tmp_pole, area, volume, energy, level.
+Per frame: frame_t, shapes (frame, coord, node), tmp, tension, tau_n, tau_t.
+Every variable carries ``units`` (in the dimensionless scales of the model:
+t_c = a C_m / sigma_e, a, E0 a, ...) and ``long_name``.
+
+Global attributes: format, jaxves_version, created (ISO 8601, UTC), title,
+preset, physics_<name> for each Physics field, numerics_<name> for each
+Numerics field, pulse (its ``describe()``), pulse_kind, pulse_switch_times,
+pulse_levels, pulse_rise_time, t_end, t_reached, complete, status, fail_time,
+message, sequence, final_shape_kind, result_metadata (JSON of
+``Result.metadata``), dimensional_<field> plus the derived scales
+dimensional_t_c_s / dimensional_potential_scale_V when a DimensionalSetup is
+given, and any extra attributes passed to :func:`save`.
+
+Writes are atomic: the file is written to a temporary name in the same folder
+and moved into place with ``os.replace``, so an interrupted write never leaves
+a truncated file behind (a reader sees the old file or the new one).
+"""
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import json
+import os
+import tempfile
+
+import numpy as np
+
+__all__ = ["FORMAT", "VARIABLES", "save", "load", "to_dataset", "from_dataset"]
+
+#: value of the ``format`` global attribute written by this module
+FORMAT = "jaxves-result-1"
+
+# name -> (dims, units, long_name)
+VARIABLES = {
+    "t": (("step",), "t_c", "time at the end of each step (units of t_c = a C_m / sigma_e)"),
+    "aspect_ratio": (("step",), "1", "aspect ratio (max z - min z) / (2 max r)"),
+    "pole_ratio": (("step",), "1", "pole-to-pole length / maximum diameter"),
+    "tmp_pole": (("step",), "E0 a", "transmembrane potential phi_m at the north pole"),
+    "area": (("step",), "a^2", "membrane area"),
+    "volume": (("step",), "a^3", "enclosed volume"),
+    "energy": (("step",), "8 pi kappa_b", "Helfrich bending energy"),
+    "level": (("step",), "1", "field amplitude e(t) during the step (applied field e(t) E0 along +z)"),
+    "frame_t": (("frame",), "t_c", "time of the saved frame"),
+    "shapes": (("frame", "coord", "node"), "a", "generating curve (r, z) from the north pole to the south pole"),
+    "tmp": (("frame", "node"), "E0 a", "transmembrane potential phi_m = phi_i - phi_e at the nodes"),
+    "tension": (("frame", "node"), "mu_e a / t_c", "membrane tension zeta (NaN where not computed)"),
+    "tau_n": (("frame", "node"), "eps_e eps0 E0^2", "normal Maxwell traction ((T_e - T_i).n).n"),
+    "tau_t": (("frame", "node"), "eps_e eps0 E0^2", "tangential Maxwell traction ((T_e - T_i).n).t, t from north to south pole"),
+}
+
+
+def _fields(obj) -> dict:
+    """{name: value} of a dataclass / equinox Module's fields."""
+    return {f.name: getattr(obj, f.name) for f in dataclasses.fields(obj)}
+
+
+def _attr_value(value):
+    """A value netCDF can store as an attribute (bool -> int, None -> '')."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return int(value)
+    if isinstance(value, (int, np.integer)):
+        return np.int64(value)
+    if isinstance(value, (float, np.floating)):
+        return np.float64(value)
+    if isinstance(value, str):
+        return value
+    arr = np.asarray(value)
+    if arr.dtype.kind in "biuf":
+        return arr.astype(np.float64) if arr.dtype.kind == "f" else arr.astype(np.int64)
+    return json.dumps(value)
+
+
+def _float_list(value) -> list:
+    return [float(x) for x in np.atleast_1d(np.asarray(value, dtype=np.float64)).ravel()]
+
+
+def to_dataset(result, *, physics, numerics, pulse, preset=None, dimensional=None, attrs=None):
+    """The xarray.Dataset that :func:`save` writes (see the module docstring)."""
+    import xarray as xr
+
+    from . import __version__
+
+    n_steps, n_frames = np.shape(result.t)[0], np.shape(result.frame_t)[0]
+    n_nodes = np.shape(result.shapes)[-1]
+    data = {}
+    for name, (dims, units, long_name) in VARIABLES.items():
+        values = np.asarray(getattr(result, name))
+        data[name] = xr.Variable(dims, values, attrs={"units": units, "long_name": long_name})
+    coords = {
+        "step": ("step", np.arange(n_steps), {"long_name": "time step index (0 = initial state)"}),
+        "frame": ("frame", np.arange(n_frames), {"long_name": "saved frame index"}),
+        "node": ("node", np.arange(n_nodes), {"long_name": "node index from the north pole (0) to the south pole (n)"}),
+        "coord": ("coord", np.array(["r", "z"]), {"long_name": "cylindrical coordinate (r radial, z along the field)"}),
+    }
+    t = np.asarray(result.t)
+    t_reached = float(t[-1]) if t.size else 0.0
+    t_end = float(result.metadata.get("t_end", np.nan)) if isinstance(result.metadata, dict) else np.nan
+    preset_name = getattr(preset, "name", preset)
+    g = {
+        "format": FORMAT,
+        "title": f"jaxves simulation{': ' + preset_name if preset_name else ''} ({pulse.describe()})",
+        "jaxves_version": __version__,
+        "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "preset": preset_name or "",
+    }
+    for k, v in _fields(physics).items():
+        g[f"physics_{k}"] = float(np.asarray(v))
+    for k, v in _fields(numerics).items():
+        g[f"numerics_{k}"] = _attr_value(v)
+    g.update({
+        "pulse": pulse.describe(),
+        "pulse_kind": pulse.kind,
+        "pulse_switch_times": np.asarray(_float_list(pulse.switch_times), dtype=np.float64),
+        "pulse_levels": np.asarray(_float_list(pulse.levels), dtype=np.float64),
+        "pulse_rise_time": float(pulse.rise_time),
+        "t_end": t_end,
+        "t_reached": t_reached,
+        "complete": int(np.isfinite(t_end) and t_reached >= t_end * (1 - 1e-9) and result.status == 0),
+        "status": int(result.status),
+        "fail_time": float(result.fail_time),
+        "message": str(result.message),
+        "sequence": result.sequence,
+        "final_shape_kind": result.final_shape_kind if t.size else "",
+        "result_metadata": json.dumps(result.metadata),
+    })
+    if dimensional is not None:
+        for k, v in dimensional.to_dict().items():
+            if v is not None:
+                g[f"dimensional_{k}"] = float(v)
+        g["dimensional_t_c_s"] = float(dimensional.t_c)
+        g["dimensional_potential_scale_V"] = float(dimensional.potential_scale)
+        g["dimensional_beta"] = float(dimensional.beta)
+        g["dimensional_chi"] = float(dimensional.chi)
+    for k, v in (attrs or {}).items():
+        if k in g:
+            raise ValueError(f"extra attribute {k!r} would overwrite a standard attribute")
+        g[k] = _attr_value(v)
+    return xr.Dataset(data, coords=coords, attrs=g)
+
+
+def save(result, path, *, physics, numerics, pulse, preset=None, dimensional=None, attrs=None):
+    """Write ``result`` and its inputs to the NetCDF file ``path`` (atomically).
+
+    Arguments:
+        result: jaxves.diagnostics.Result (complete or partial).
+        path: destination file (conventionally ``*.nc``); its folder must exist.
+        physics: the jaxves.Physics of the run; numerics: the jaxves.Numerics;
+        pulse: the jaxves.pulses.Pulse.
+        preset: preset name (or Preset) the run came from, if any.
+        dimensional: jaxves.units.DimensionalSetup, if the run has one.
+        attrs: extra global attributes {name: str | number | list} (e.g. the
+            initial shape or the shape times of the plots).
+    Returns: the path written (str).
+    """
+    ds = to_dataset(result, physics=physics, numerics=numerics, pulse=pulse, preset=preset,
+                    dimensional=dimensional, attrs=attrs)
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=".~" + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    os.close(fd)
+    encoding = {name: {"_FillValue": None} for name in VARIABLES}
+    try:
+        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
+        os.replace(tmp, path)
+    except BaseException:  # includes KeyboardInterrupt: never leave the temporary file
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    return path
+
+
+def _get(attrs, key, default=None):
+    value = attrs.get(key, default)
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def from_dataset(ds):
+    """(Result, info) from a Dataset written by :func:`to_dataset`; see :func:`load`."""
+    from . import pulses
+    from .diagnostics import Result
+    from .units import DimensionalSetup
+
+    a = ds.attrs
+    fmt = a.get("format", "")
+    if fmt != FORMAT:
+        raise ValueError(f"not a jaxves result file (format attribute {fmt!r}, expected {FORMAT!r})")
+    arrays = {name: np.asarray(ds[name].values) for name in VARIABLES}
+    result = Result(**arrays, status=int(_get(a, "status")), fail_time=float(_get(a, "fail_time")),
+                    message=str(_get(a, "message")), metadata=json.loads(a["result_metadata"]))
+    physics = {k[len("physics_"):]: _get(a, k) for k in a if k.startswith("physics_")}
+    numerics = {k[len("numerics_"):]: _get(a, k) for k in a if k.startswith("numerics_")}
+    if "reparametrize" in numerics:
+        numerics["reparametrize"] = bool(numerics["reparametrize"])
+    pulse = pulses.Pulse(np.atleast_1d(np.asarray(a["pulse_switch_times"], dtype=np.float64)),
+                         np.atleast_1d(np.asarray(a["pulse_levels"], dtype=np.float64)),
+                         float(_get(a, "pulse_rise_time")), str(a["pulse_kind"]))
+    dimensional = None
+    dim = {k[len("dimensional_"):]: _get(a, k) for k in a if k.startswith("dimensional_")}
+    if dim:
+        fields = {f.name for f in dataclasses.fields(DimensionalSetup)}
+        dimensional = DimensionalSetup(**{k: v for k, v in dim.items() if k in fields})
+    standard = {"format", "title", "jaxves_version", "created", "preset", "pulse", "pulse_kind",
+                "pulse_switch_times", "pulse_levels", "pulse_rise_time", "t_end", "t_reached", "complete",
+                "status", "fail_time", "message", "sequence", "final_shape_kind", "result_metadata"}
+    extra = {k: _get(a, k) for k in a
+             if k not in standard and not k.startswith(("physics_", "numerics_", "dimensional_"))}
+    info = dict(
+        format=fmt, title=str(a.get("title", "")), version=str(a.get("jaxves_version", "")),
+        created=str(a.get("created", "")), preset=str(a.get("preset", "")) or None,
+        physics=physics, numerics=numerics, pulse=pulse, pulse_description=str(a["pulse"]),
+        t_end=float(_get(a, "t_end")), t_reached=float(_get(a, "t_reached")),
+        complete=bool(_get(a, "complete")), status=int(_get(a, "status")), message=str(a["message"]),
+        sequence=str(a.get("sequence", "")), final_shape_kind=str(a.get("final_shape_kind", "")),
+        dimensional=dimensional, attrs=extra,
+    )
+    return result, info
+
+
+def load(path):
+    """Read a file written by :func:`save`.
+
+    Returns (result, info): the Result exactly as it was saved (same arrays,
+    status, message and metadata) and a dict with keys format, title, version,
+    created, preset (name or None), physics (dict of Physics fields), numerics
+    (dict of Numerics fields), pulse (a jaxves.pulses.Pulse), pulse_description,
+    t_end, t_reached, complete (the run reached t_end without failure), status,
+    message, sequence, final_shape_kind, dimensional (DimensionalSetup or None)
+    and attrs (the extra attributes given to save).
+    Raises FileNotFoundError, or ValueError if the file is not a jaxves result.
+    """
+    import xarray as xr
+
+    path = os.fspath(path)
+    if not os.path.exists(path):
+        raise FileNotFoundError(f"no such file: {path!r}")
+    ds = xr.load_dataset(path, engine="netcdf4")  # eager: the file is closed on return
+    return from_dataset(ds)

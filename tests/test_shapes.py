@@ -1,0 +1,251 @@
+"""Stress-free shapes: convergence, constraints, minimality, seed values, gradients, input checks."""
+import json
+import math
+import os
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxves
+from jaxves import geometry as g
+from jaxves import shapes
+
+REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+PAPER = os.path.join(os.path.dirname(REPO), "shared", "reference", "paper.json")
+if not os.path.exists(PAPER):
+    PAPER = "/work/shared/reference/paper.json"
+
+# The seed's quoted energies (paper.json, stress_free_energy_over_8pi_kappa); kept
+# here too so the test runs without the shared folder.
+SEED = {(0.95, "prolate"): 1.0959, (0.95, "oblate"): 1.1068, (0.9, "prolate"): 1.1913, (0.9, "oblate"): 1.2217}
+CASES = [(0.95, "prolate"), (0.95, "oblate"), (0.9, "prolate"), (0.9, "oblate")]
+
+
+@pytest.fixture(scope="module")
+def solutions():
+    """Default solve (n = 64, M = 16) and shape for the four seed cases."""
+    return {(nu, br): (shapes.solve_stress_free(nu, br), shapes.stress_free_shape(nu, br)) for nu, br in CASES}
+
+
+def test_seed_reference_values_match_paper_json():
+    if not os.path.exists(PAPER):
+        pytest.skip("shared/reference/paper.json not available")
+    with open(PAPER) as f:
+        ref = json.load(f)["stress_free_energy_over_8pi_kappa"]
+    for (nu, br), value in SEED.items():
+        assert ref[f"nu={nu:.2f}"][br] == value
+
+
+# ---------------------------------------------------------------------------
+# Convergence and comparison with the seed
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("nu,branch", CASES)
+def test_energy_self_converged(solutions, nu, branch):
+    sol, shape = solutions[(nu, branch)]
+    e = float(sol.energy)
+    fine = float(shapes.stress_free_energy(nu, branch, modes=32))  # twice the modes, finer quadrature
+    assert abs(e - fine) < 1e-11  # >= 10 significant digits
+    # the sampled 65-node Shape carries the same energy (independent spectral geometry)
+    assert abs(float(shape.bending_energy()) - e) < 1e-11
+    shape128 = shapes.stress_free_shape(nu, branch, n=128)
+    assert abs(float(shape128.bending_energy()) - e) < 1e-11
+
+
+@pytest.mark.parametrize("nu,branch", CASES)
+def test_energy_against_seed(solutions, nu, branch):
+    """A converged minimiser lies below (or within 1e-4 of) the seed's quoted energy."""
+    e = float(solutions[(nu, branch)][0].energy)
+    seed = SEED[(nu, branch)]
+    assert e <= seed + 1e-4
+    assert seed - e < 5e-3  # same stationary shape, not some other branch
+    print(f"nu={nu} {branch}: E = {e:.10f}, seed {seed}, difference {e - seed:+.2e}")
+
+
+def test_independent_prolate_value(solutions):
+    """An independent minimisation puts nu = 0.9 prolate near 1.1896 (below the seed's 1.1913)."""
+    e = float(solutions[(0.9, "prolate")][0].energy)
+    assert abs(e - 1.1896) < 1e-4
+    assert e < SEED[(0.9, "prolate")]
+
+
+def test_prolate_oblate_energy_crossing():
+    """The branches cross between nu = 0.65 and 0.66 (Seifert et al. 1991: 0.652)."""
+    e = {(nu, br): float(shapes.stress_free_energy(nu, br)) for nu in (0.65, 0.66) for br in shapes.BRANCHES}
+    assert e[(0.65, "oblate")] < e[(0.65, "prolate")]
+    assert e[(0.66, "prolate")] < e[(0.66, "oblate")]
+
+
+# ---------------------------------------------------------------------------
+# Constraints, normalisation, symmetry, branch
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("nu,branch", CASES)
+def test_constraints_and_normalisation(solutions, nu, branch):
+    sol, shape = solutions[(nu, branch)]
+    assert isinstance(shape, jaxves.Shape) and shape.n == 64
+    assert abs(float(sol.reduced_volume) - nu) < 1e-13
+    assert abs(float(shape.reduced_volume) - nu) < 1e-12
+    assert abs(float(shape.volume) - 4.0 * math.pi / 3.0) < 1e-12  # equivalent radius 1
+    assert abs(float(g.centroid_z(shape))) < 1e-13
+    r, z = map(np.asarray, shape.points())
+    assert r[0] == 0.0 and r[-1] == 0.0 and np.all(r[1:-1] > 0)
+    assert z[0] > 0 > z[-1]  # north pole up
+    assert z[32] == 0.0  # equator at z = 0
+    assert g.is_symmetric(shape, tol=1e-15)
+    s = np.asarray(g.arclength(shape))
+    assert np.max(np.abs(np.diff(s) - s[-1] / 64)) < 1e-12  # equal arclength nodes
+    assert float(sol.residual) < 1e-13 and bool(sol.converged)
+
+
+@pytest.mark.parametrize("nu,branch", CASES)
+def test_branch_aspect_ratio(solutions, nu, branch):
+    shape = solutions[(nu, branch)][1]
+    ar = float(shape.aspect_ratio)
+    assert (ar > 1.0) if branch == "prolate" else (ar < 1.0)
+
+
+def test_oblate_discocyte_by_continuation():
+    """nu = 0.6 oblate (reached by continuation in nu): a dimpled discocyte."""
+    shape = shapes.stress_free_shape(0.6, "oblate")
+    assert abs(float(shape.reduced_volume) - 0.6) < 1e-12
+    assert float(g.pole_to_pole_ratio(shape)) < float(shape.aspect_ratio) < 1.0  # poles dimpled inwards
+    assert float(g.geometry(shape).k1[0]) < 0  # concave pole
+
+
+# ---------------------------------------------------------------------------
+# Local minimality
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("nu,branch", CASES)
+def test_local_minimum_in_coefficients(solutions, nu, branch):
+    """Random feasible perturbations of the tangent-angle coefficients raise the energy."""
+    sol = solutions[(nu, branch)][0]
+    m = sol.coefficients.shape[0]
+    model = shapes._Model(m, shapes._default_quadrature(m))
+    c0 = np.asarray(sol.coefficients)
+    grad_nu = np.asarray(jax.grad(model.reduced_volume)(jnp.asarray(c0)))
+    rng = np.random.default_rng(0)
+    assert float(sol.min_curvature) > 0.1
+    for _ in range(6):
+        d = rng.standard_normal(m) / (1.0 + np.arange(m)) ** 2
+        d -= d @ grad_nu / (grad_nu @ grad_nu) * grad_nu
+        d /= np.linalg.norm(d)
+        gains = []
+        for eps in (1e-3, 2e-3):
+            c = jnp.asarray(c0 + eps * d)
+            for _ in range(6):  # back onto nu(c) = nu along grad nu
+                c = c - (model.reduced_volume(c) - nu) / (grad_nu @ grad_nu) * grad_nu
+            assert abs(float(model.reduced_volume(c)) - nu) < 1e-14
+            gains.append(float(model.energy(c) - sol.energy))
+        assert gains[0] > 0 and gains[1] > 0
+        assert 3.5 < gains[1] / gains[0] < 4.5  # quadratic: a genuine minimum, not noise
+
+
+def _normal_perturbation(shape, f):
+    geo = shape.geometry()
+    return g.Shape(shape.r + f * geo.n_r, shape.z + f * geo.n_z)
+
+
+@pytest.mark.parametrize("nu,branch", [(0.9, "prolate"), (0.9, "oblate")])
+def test_local_minimum_in_shape_space(solutions, nu, branch):
+    """Normal perturbations of the sampled shape, up-down asymmetric ones included, at fixed
+    reduced volume, raise the (scale-invariant) energy quadratically."""
+    shape = solutions[(nu, branch)][1]
+    e0 = float(shape.bending_energy())
+    alpha = jnp.asarray(g.spectral.nodes(shape.n))
+
+    def perturbed(eps, k, t):
+        corr = 4 if k == 2 else 2  # a second mode restores nu
+        return _normal_perturbation(shape, eps * jnp.cos(k * alpha) + t * jnp.cos(corr * alpha))
+
+    for k in (2, 3, 4, 5, 6):
+        gains = []
+        for eps in (1e-3, 2e-3):
+            t = jnp.asarray(0.0)
+            f = lambda t_: perturbed(eps, k, t_).reduced_volume - nu
+            for _ in range(8):
+                t = t - f(t) / jax.grad(f)(t)
+            assert abs(float(f(t))) < 1e-13
+            gains.append(float(perturbed(eps, k, t).bending_energy()) - e0)
+        assert gains[0] > 1e-8, (k, gains)
+        assert 3.5 < gains[1] / gains[0] < 4.5, (k, gains)
+
+
+# ---------------------------------------------------------------------------
+# Differentiability
+# ---------------------------------------------------------------------------
+@pytest.mark.parametrize("branch", shapes.BRANCHES)
+def test_gradient_wrt_nu(branch):
+    nu, h = 0.9, 1e-5
+    grad = float(jax.grad(lambda v: shapes.stress_free_energy(v, branch))(nu))
+    fd = (float(shapes.stress_free_energy(nu + h, branch)) - float(shapes.stress_free_energy(nu - h, branch))) / (2 * h)
+    assert math.isfinite(grad)
+    assert abs(grad - fd) < 1e-8 * max(1.0, abs(grad))
+    # envelope theorem: dE*/dnu is the Lagrange multiplier
+    assert abs(grad - float(shapes.solve_stress_free(nu, branch).multiplier)) < 1e-12
+    assert grad < 0  # deflating costs bending energy
+
+
+def test_gradient_through_shape_under_jit():
+    f = jax.jit(lambda v: shapes.stress_free_shape(v, "prolate").aspect_ratio)
+    nu, h = 0.9, 1e-5
+    grad = float(jax.grad(f)(nu))
+    fd = (float(f(nu + h)) - float(f(nu - h))) / (2 * h)
+    assert abs(grad - fd) < 1e-6 * abs(grad)
+    assert abs(float(f(nu)) - float(shapes.stress_free_shape(nu).aspect_ratio)) < 1e-14
+
+
+# ---------------------------------------------------------------------------
+# Table and inputs
+# ---------------------------------------------------------------------------
+def test_branch_table():
+    tab = shapes.branch_table([0.8, 0.9, 0.95], "oblate")
+    assert tab["energy"].shape == (3,) and np.all(np.diff(tab["energy"]) < 0)
+    assert np.all(tab["aspect_ratio"] < 1) and np.all(np.diff(tab["aspect_ratio"]) > 0)
+    assert np.all(tab["dE_dnu"] < 0)
+    assert abs(tab["energy"][1] - float(shapes.stress_free_energy(0.9, "oblate"))) < 1e-15
+
+
+@pytest.mark.parametrize(
+    "kwargs,match",
+    [
+        (dict(nu=0.0), r"nu = 0.0 is outside the valid range \(0.0, 1.0\)"),
+        (dict(nu=1.0), r"nu = 1.0 is outside the valid range \(0.0, 1.0\)"),
+        (dict(nu=1.3), r"nu .*outside the valid range"),
+        (dict(nu=-0.2), r"nu .*outside the valid range"),
+        (dict(nu=float("nan")), r"nu must be finite"),
+        (dict(nu=float("inf")), r"nu must be finite"),
+        (dict(nu=0.5), r"nu = 0.5 is outside the supported range \[0.55, 0.99999\] of the prolate branch"),
+        (dict(nu=0.45, branch="oblate"), r"supported range \[0.52, 0.99999\] of the oblate branch.*stomatocytes"),
+        (dict(nu=0.999999), r"supported range"),
+        (dict(nu=np.array([0.9, 0.8])), r"nu must be a scalar"),
+        (dict(nu=0.9, branch="stomatocyte"), r"branch = 'stomatocyte' is not one of \('prolate', 'oblate'\)"),
+        (dict(nu=0.9, n=12), r"n = 12 must be an integer multiple of 4 and >= 16"),
+        (dict(nu=0.9, n=30), r"n = 30 must be an integer multiple of 4"),
+        (dict(nu=0.9, n=64.0), r"n = 64.0 must be an integer"),
+        (dict(nu=0.9, modes=1), r"modes = 1 must be an integer in \[2, 256\]"),
+        (dict(nu=0.9, tol=0.0), r"tol = 0.0 must be a finite number"),
+        (dict(nu=0.9, tol=float("nan")), r"tol = nan must be a finite number"),
+    ],
+)
+def test_bad_inputs(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        shapes.stress_free_shape(**kwargs)
+
+
+def test_bad_inputs_energy_and_table():
+    with pytest.raises(ValueError, match="branch"):
+        shapes.stress_free_energy(0.9, "banana")
+    with pytest.raises(ValueError, match="nu = 0.3"):
+        shapes.branch_table([0.9, 0.3], "prolate")
+
+
+def test_float32_nu_rejected():
+    with pytest.raises(TypeError, match="float64"):
+        shapes.stress_free_shape(np.float32(0.9))
+
+
+def test_newton_failure_raises_runtime_error_with_residual():
+    # a tolerance below the roundoff floor of the KKT residual cannot be met
+    with pytest.raises(RuntimeError, match=r"did not converge .*KKT residual \d\.\d+e-\d+"):
+        shapes.stress_free_shape(0.9, tol=1e-16)
