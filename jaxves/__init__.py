@@ -6,3 +6,4 @@ __version__ = "0.1.0"
 from . import pulses
 from .diagnostics import Result
 from .integrate import SimulationError, simulate
+from .shapes import stress_free_shape

@@ -67,7 +67,8 @@ class Numerics(eqx.Module):
     panel_order: Gauss-Legendre points per quadrature panel.
     panels_per_node: quadrature panels per node spacing is 1 / nodes_per_panel;
         nodes_per_panel = n / number_of_panels.
-    reparametrize: redistribute nodes to equal arclength after every step.
+    reparametrize: redistribute nodes to equal arclength when their spacing
+        becomes uneven by more than reparametrize_threshold (relative).
     filter_strength: exponential filter exp(-s (k/n)^36) applied to the shape each
         step (0 disables).
     max_area_drift, max_volume_drift: relative drifts that stop a run as unstable.
@@ -79,6 +80,7 @@ class Numerics(eqx.Module):
     panel_order: int = eqx.field(static=True, default=16)
     nodes_per_panel: int = eqx.field(static=True, default=4)
     reparametrize: bool = eqx.field(static=True, default=True)
+    reparametrize_threshold: float = eqx.field(static=True, default=0.05)
     filter_strength: float = eqx.field(static=True, default=0.0)
     max_area_drift: float = eqx.field(static=True, default=0.01)
     max_volume_drift: float = eqx.field(static=True, default=0.01)
@@ -93,6 +95,7 @@ class Numerics(eqx.Module):
             raise ValueError(f"panel_order = {self.panel_order} must be an integer in [4, 64]")
         if self.nodes_per_panel not in (1, 2, 4) or self.n % self.nodes_per_panel:
             raise ValueError(f"nodes_per_panel = {self.nodes_per_panel} must be 1, 2 or 4 and divide n")
+        check_range("reparametrize_threshold", self.reparametrize_threshold, 0.0, 10.0)
         check_range("filter_strength", self.filter_strength, 0.0, 100.0)
         check_range("max_area_drift", self.max_area_drift, 0.0, 1.0, low_open=True)
         check_range("max_volume_drift", self.max_volume_drift, 0.0, 1.0, low_open=True)

@@ -15,9 +15,12 @@ On the frozen geometry X* (Veerapaneni et al. 2009, J. Comput. Phys. 228, 7233):
    div_s u = 0 on X*:
        u = M [f_b(X*) + J_b (X^{n+1} - X*) + T zeta + beta f_E],  Div u = 0,
        u = (gamma X^{n+1} - X^)/dt.
-4. Nodes move with the material (Lagrangian), then every state array is
-   relabelled to equal arclength of X^{n+1} by spectral interpolation, so
-   phi_m stays attached to the material and the mesh stays uniform.
+4. Nodes move with the material (Lagrangian); when the spacing becomes
+   uneven (max/min of ds/dalpha - 1 above numerics.reparametrize_threshold),
+   every state array is relabelled to equal arclength of X^{n+1} by spectral
+   interpolation, so phi_m stays attached to the material and the mesh stays
+   near uniform. Relabelling only when needed avoids accumulating
+   interpolation (aliasing) errors every step.
 Failures (NaN, runaway area/volume drift, nodes crossing the axis) are carried
 as a status code: the state freezes at the last good step.
 """
@@ -137,11 +140,17 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     phi_prev_new = state.phi
     old_shape = state.shape
     if numerics.reparametrize:
-        angles = equal_arclength_angles(new_shape)
-        old_shape = evaluate_shape(old_shape, angles)
-        new_shape = evaluate_shape(new_shape, angles)
-        phi_new, phi_prev_new = (spectral.evaluate(f, angles, odd=False) for f in (phi_new, phi_prev_new))
-        zeta = spectral.evaluate(zeta, angles, odd=False)
+        def relabel(arrays):
+            new_s, old_s, *scalars = arrays
+            angles = equal_arclength_angles(new_s)
+            return (evaluate_shape(new_s, angles), evaluate_shape(old_s, angles),
+                    *(spectral.evaluate(f, angles, odd=False) for f in scalars))
+
+        speed = geometry(new_shape).speed
+        uneven = jnp.max(speed) / jnp.min(speed) - 1.0
+        new_shape, old_shape, phi_new, phi_prev_new, zeta = jax.lax.cond(
+            uneven > numerics.reparametrize_threshold, relabel, lambda arrays: arrays,
+            (new_shape, old_shape, phi_new, phi_prev_new, zeta))
     if numerics.filter_strength > 0:
         new_shape = Shape(spectral.lowpass(new_shape.r, True, numerics.filter_strength),
                           spectral.lowpass(new_shape.z, False, numerics.filter_strength))
