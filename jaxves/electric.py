@@ -25,35 +25,57 @@ from .geometry import Geometry, Shape, arc_derivative, geometry
 
 
 class ElectricOperator(eqx.Module):
-    """The electric problem on a frozen shape: [phi_i; q] = A phi_m + e b."""
+    """The direct formulation on a frozen shape: system @ [phi_i; q] = rhs_phi @ phi_m + e rhs_field.
 
-    response: jax.Array  # (2(n+1), n+1): d[phi_i; q]/d phi_m
-    forcing: jax.Array  # (2(n+1),): [phi_i; q] for phi_m = 0, e = 1
+    Only vector right-hand sides are solved in the time step (dense solves with
+    many right-hand sides are much slower on the CPU backend).
+    """
+
+    system: jax.Array  # (2(n+1), 2(n+1))
+    rhs_phi: jax.Array  # (2(n+1), n+1)
+    rhs_field: jax.Array  # (2(n+1),)
 
     def solve(self, phi_m, amplitude):
-        sol = self.response @ phi_m + amplitude * self.forcing
+        """(phi_i, q = d phi_e/dn) for a given transmembrane potential."""
+        sol = jnp.linalg.solve(self.system, self.rhs_phi @ phi_m + amplitude * self.rhs_field)
         n1 = phi_m.shape[-1]
         return sol[:n1], sol[n1:]
 
+    def implicit_charge(self, phi_hat, amplitude, gamma, dt, conductance):
+        """phi_m solving gamma phi_m - phi_hat = dt (E_n,out(phi_m) - g phi_m), with (phi_i, q).
+
+        One (3(n+1))-dimensional solve of the electric problem coupled with
+        the BDF charging equation (E_n,out = -q).
+        """
+        n1 = phi_hat.shape[-1]
+        eye = jnp.eye(n1)
+        zeros = jnp.zeros((n1, n1))
+        coupled = jnp.block([[self.system, -self.rhs_phi],
+                             [zeros, dt * eye, (gamma + dt * conductance) * eye]])
+        sol = jnp.linalg.solve(coupled, jnp.concatenate([amplitude * self.rhs_field, phi_hat]))
+        return sol[2 * n1:], sol[:n1], sol[n1:2 * n1]
+
     def flux_response(self):
-        """(dq/dphi_m, q at phi_m = 0 and e = 1)."""
-        n1 = self.response.shape[-1]
-        return self.response[n1:], self.forcing[n1:]
+        """(dq/dphi_m, q at phi_m = 0 and e = 1) as dense arrays (for analysis and tests)."""
+        n1 = self.rhs_phi.shape[-1]
+        return (jnp.linalg.solve(self.system, self.rhs_phi)[n1:],
+                jnp.linalg.solve(self.system, self.rhs_field)[n1:])
 
 
-def operator(shape: Shape, physics, rule: quadrature.Rule, geo: Geometry | None = None) -> ElectricOperator:
-    """Assemble and factor the direct formulation on the current shape."""
+def operator(shape: Shape, physics, rule: quadrature.Rule, geo: Geometry | None = None,
+             layers: quadrature.LayerOperators | None = None) -> ElectricOperator:
+    """Assemble the direct formulation on the current shape."""
     geo = geometry(shape) if geo is None else geo
-    src = quadrature.sources(rule, shape)
-    S = quadrature.laplace_single(rule, shape, src)
-    D = quadrature.laplace_double(rule, shape, src)
+    if layers is None:
+        src = quadrature.sources(rule, shape)
+        S, D = quadrature.laplace_single(rule, shape, src), quadrature.laplace_double(rule, shape, src)
+    else:
+        S, D = layers.laplace_single, layers.laplace_double
     eye = jnp.eye(shape.n + 1)
     system = jnp.block([[0.5 * eye + D, -S / physics.sigma_r], [0.5 * eye - D, S]])
     rhs_phi = jnp.concatenate([jnp.zeros_like(eye), 0.5 * eye - D], axis=0)
     rhs_field = jnp.concatenate([jnp.zeros(shape.n + 1), -(0.5 * shape.z + S @ geo.n_z - D @ shape.z)])
-    lu = jax.scipy.linalg.lu_factor(system)
-    sol = jax.scipy.linalg.lu_solve(lu, jnp.concatenate([rhs_phi, rhs_field[:, None]], axis=1))
-    return ElectricOperator(response=sol[:, :-1], forcing=sol[:, -1])
+    return ElectricOperator(system=system, rhs_phi=rhs_phi, rhs_field=rhs_field)
 
 
 class ElectricState(eqx.Module):
@@ -70,10 +92,14 @@ class ElectricState(eqx.Module):
     dphi_m_dt: jax.Array
 
 
-def fields(shape: Shape, phi_m, amplitude, physics, op: ElectricOperator, geo: Geometry | None = None) -> ElectricState:
-    """Fields and tractions for a given transmembrane potential on an assembled operator."""
+def fields(shape: Shape, phi_m, amplitude, physics, op: ElectricOperator, geo: Geometry | None = None,
+           solution=None) -> ElectricState:
+    """Fields and tractions for a given transmembrane potential on an assembled operator.
+
+    solution: (phi_i, q) if already solved for this phi_m (skips the solve).
+    """
     geo = geometry(shape) if geo is None else geo
-    phi_in, q = op.solve(phi_m, amplitude)
+    phi_in, q = op.solve(phi_m, amplitude) if solution is None else solution
     phi_out = phi_in - phi_m
     E_n_out = -q
     E_n_in = -q / physics.sigma_r

@@ -112,15 +112,14 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     geo = geometry(frozen)
 
     # 1-2. implicit charging and the Maxwell traction on the frozen shape
-    op = electric.operator(frozen, physics, rule, geo)
-    dq, q0 = op.flux_response()
-    charging = (gamma + dt * physics.conductance) * jnp.eye(n1) + dt * dq
-    phi_new = jnp.linalg.solve(charging, phi_hat - dt * level * q0)
-    est = electric.fields(frozen, phi_new, level, physics, op, geo)
+    layers = quadrature.layer_operators(rule, frozen)
+    op = electric.operator(frozen, physics, rule, geo, layers)
+    phi_new, phi_in, flux = op.implicit_charge(phi_hat, level, gamma, dt, physics.conductance)
+    est = electric.fields(frozen, phi_new, level, physics, op, geo, solution=(phi_in, flux))
     fe_r, fe_z = electric.traction(est, geo)
 
     # 3. tension-constrained Stokes with linearly implicit bending
-    mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio)
+    mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio, layers.stokes_single)
     f_bend = membrane.bending_force_flat(x_star, physics.chi)
     jac = jax.jacfwd(membrane.bending_force_flat)(x_star, physics.chi)
     force = f_bend + jac @ (x_hat / gamma - x_star) + physics.beta * jnp.concatenate([fe_r, fe_z])

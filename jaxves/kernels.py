@@ -7,7 +7,10 @@ m = 4 r r0 / Q, m1 = P / Q.  Every kernel is a combination of
 
     U(n, p) = int_0^{2 pi} u^n rho^{-p} dphi,   n <= 3, p in {1, 3, 5},
 
-(no r ds Jacobian; the caller multiplies by r ds).  With phi = pi - 2 theta,
+(no r ds Jacobian; the caller multiplies by r ds).  The basis u^n (rather
+than cos^n) keeps the near-singular cancellation out of the arithmetic: the
+geometric factors (r - r0, z - z0, n . (x - x0)) are formed directly, and each
+U(n, p) is a positive integral.  With phi = pi - 2 theta,
 u = 2 cos^2 theta and rho^2 = Q (1 - m sin^2 theta), so for m > 1/2
 U(n, p) = 4 Q^{-p/2} (2/m)^n sum_k C(n,k) (-m1)^{n-k} L_{k-p/2}, where
 L_q = int_0^{pi/2} (1 - m sin^2)^q dtheta obeys
@@ -19,6 +22,8 @@ Each kernel returns (value, logc): logc is the coefficient of (-ln m1) in
 value (from K = Kr + Kl(-ln m1), E = Er + El(-ln m1)) times a C-infinity
 window that is 1 for m1 <= 0.2 and 0 for m1 >= 0.5, so that
 value - logc * (-ln m1) is smooth as the source approaches the target.
+Coincident points (P = 0) are singular (inf/NaN); the closed form needs
+m1 >~ 1e-150 (L_{-5/2} ~ m1^-2 must not overflow).
 
 Source: C. Pozrikidis, Boundary Integral and Singularity Methods for
 Linearized Viscous Flow (CUP 1992), ch. 2 (ring kernels); elliptic integrals
@@ -32,6 +37,7 @@ import numpy as np
 from jaxves.elliptic import ellip_core
 
 __all__ = [
+    "single_layer_set",
     "laplace_single",
     "laplace_double",
     "stokes_single",
@@ -116,21 +122,23 @@ def _u_closed(g, needed, cf):
     k, e, kl, el = ellip_core(m1c, m1_max=M1_SPLIT)
     jmin = min(-p for p in needed)
     jmax = max(2 * n - p for p, n in needed.items())
-    lv = _l_table(k, e, m1c, jmin, jmax)
-    ll = _l_table(kl, el, m1c, jmin, jmax)
+    # values and log coefficients obey the same linear recurrence (its
+    # coefficients are analytic in m1): run both at once, stacked on axis 0
+    lt = _l_table(jnp.stack([k, kl]), jnp.stack([e, el]), m1c, jmin, jmax)
     two_over_m = 2.0 / mc
+    qis = 1.0 / jnp.sqrt(Q)
+    mpow = [1.0, -m1c, m1c * m1c, -m1c * m1c * m1c]  # (-m1)^j
     out = {}
     for p, nmax in needed.items():
-        qp = 4.0 * Q ** (-0.5 * p)
+        fac = 4.0 * qis**p
         for n in range(nmax + 1):
-            sv = 0.0
-            sl = 0.0
+            acc = 0.0
             for kk in range(n + 1):
-                c = math.comb(n, kk) * (-m1c) ** (n - kk) if n > kk else 1.0
-                sv = sv + c * lv[2 * kk - p]
-                sl = sl + c * ll[2 * kk - p]
-            fac = qp * two_over_m**n
-            out[(n, p)] = (fac * sv, fac * sl)
+                c = math.comb(n, kk) * mpow[n - kk] if n > kk else 1.0
+                acc = acc + c * lt[2 * kk - p]
+            acc = fac * acc
+            out[(n, p)] = (acc[0], acc[1])
+            fac = fac * two_over_m
     return out
 
 
@@ -190,38 +198,20 @@ def _stack22(rr, rz, zr, zz):
     return jnp.stack([jnp.stack([rr, rz], -1), jnp.stack([zr, zz], -1)], -2)
 
 
-def laplace_single(r, z, r0, z0):
-    """int_0^{2pi} dphi / (4 pi rho) = K(m) / (pi sqrt(Q)).  Returns (value, logc)."""
-    g = _geometry(r, z, r0, z0)
-    U = _u_integrals(g, {1: 0})
+def _laplace_single(g, U):
     v, lc = U[(0, 1)]
     s = 1.0 / (4.0 * math.pi)
     return s * v, s * lc
 
 
-def laplace_double(r, z, n_r, n_z, r0, z0):
-    """int n(phi) . grad_x [1/(4 pi rho)] dphi = -int (xh . n) / (4 pi rho^3) dphi.
-
-    xh . n = n_r (r - r0) + n_z (z - z0) + n_r r0 u.  Returns (value, logc).
-    """
-    g = _geometry(r, z, r0, z0)
-    n_r, n_z = jnp.asarray(n_r), jnp.asarray(n_z)
-    U = _u_integrals(g, {3: 1})
+def _laplace_double(g, n_r, n_z, U):
     npoly = [n_r * g["d"] + n_z * g["dz"], n_r * g["r0"]]
     v, lc = _pint(npoly, 3, U)
     s = -1.0 / (4.0 * math.pi)
     return s * v, s * lc
 
 
-def stokes_single(r, z, r0, z0):
-    """Ring Stokeslet M_ab = int e_a(0) . G(xh) . e_b(phi) dphi, a, b in {r, z}.
-
-    G_ij = delta_ij / rho + xh_i xh_j / rho^3 (no 1/(8 pi mu) prefactor).
-    Returns (M, logc), each with trailing dims (2, 2) indexed [a, b]
-    (a: target component, b: source component).
-    """
-    g = _geometry(r, z, r0, z0)
-    U = _u_integrals(g, {1: 1, 3: 2})
+def _stokes_single(g, U):
     d, dz, r, r0 = g["d"], g["dz"], g["r"], g["r0"]
     ar = [d, -r]  # xh . e_r(0)  = (r - r0) - r u
     br = [d, r0]  # xh . e_r(phi) = (r - r0) + r0 u
@@ -239,6 +229,43 @@ def stokes_single(r, z, r0, z0):
         zz = u01[i] + dz * dz * u03[i]
         parts.append(_stack22(rr, rz, zr, zz))
     return parts[0], parts[1]
+
+
+def laplace_single(r, z, r0, z0):
+    """int_0^{2pi} dphi / (4 pi rho) = K(m) / (pi sqrt(Q)).  Returns (value, logc)."""
+    g = _geometry(r, z, r0, z0)
+    return _laplace_single(g, _u_integrals(g, {1: 0}))
+
+
+def laplace_double(r, z, n_r, n_z, r0, z0):
+    """int n(phi) . grad_x [1/(4 pi rho)] dphi = -int (xh . n) / (4 pi rho^3) dphi.
+
+    xh . n = n_r (r - r0) + n_z (z - z0) + n_r r0 u.  Returns (value, logc).
+    """
+    g = _geometry(r, z, r0, z0)
+    return _laplace_double(g, jnp.asarray(n_r), jnp.asarray(n_z), _u_integrals(g, {3: 1}))
+
+
+def stokes_single(r, z, r0, z0):
+    """Ring Stokeslet M_ab = int e_a(0) . G(xh) . e_b(phi) dphi, a, b in {r, z}.
+
+    G_ij = delta_ij / rho + xh_i xh_j / rho^3 (no 1/(8 pi mu) prefactor).
+    Returns (M, logc), each with trailing dims (2, 2) indexed [a, b]
+    (a: target component, b: source component).
+    """
+    g = _geometry(r, z, r0, z0)
+    return _stokes_single(g, _u_integrals(g, {1: 1, 3: 2}))
+
+
+def single_layer_set(r, z, n_r, n_z, r0, z0):
+    """laplace_single, laplace_double and stokes_single sharing one evaluation of U(n, p).
+
+    Returns three (value, logc) pairs (the time stepper needs all three at the same pairs).
+    """
+    g = _geometry(r, z, r0, z0)
+    U = _u_integrals(g, {1: 1, 3: 2})
+    return (_laplace_single(g, U), _laplace_double(g, jnp.asarray(n_r), jnp.asarray(n_z), U),
+            _stokes_single(g, U))
 
 
 def stokes_double(r, z, n_r, n_z, r0, z0):

@@ -180,3 +180,22 @@ def stokes_double(q: Rule, shape: Shape, src: Sources | None = None):
     value, logc = kernels.stokes_double(
         src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], shape.r[:, None], shape.z[:, None])
     return _vector_operator(q, _weights(q, src, value, logc))
+
+
+class LayerOperators(eqx.Module):
+    """Laplace single and double layer and Stokes single layer on one shape."""
+
+    laplace_single: jax.Array  # (n+1, n+1)
+    laplace_double: jax.Array  # (n+1, n+1)
+    stokes_single: jax.Array  # (2(n+1), 2(n+1))
+
+
+def layer_operators(q: Rule, shape: Shape, src: Sources | None = None) -> LayerOperators:
+    """The three operators a time step needs, from one kernel evaluation per point pair."""
+    src = sources(q, shape) if src is None else src
+    (ls, ls_log), (ld, ld_log), (st, st_log) = kernels.single_layer_set(
+        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], shape.r[:, None], shape.z[:, None])
+    return LayerOperators(
+        laplace_single=_weights(q, src, ls, ls_log) @ q.to_even,
+        laplace_double=_weights(q, src, ld, ld_log) @ q.to_even,
+        stokes_single=_vector_operator(q, _weights(q, src, st, st_log)))

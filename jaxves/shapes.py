@@ -35,14 +35,21 @@ the exact integral of the degree Q-1 Legendre interpolant of cos psi (a dense
 "integration matrix"), so everything converges spectrally (cos psi is entire).
 
 The stationarity (KKT) conditions grad E - lambda grad nu = 0, nu(c) = nu0 are
-solved by Newton's method with exact JAX Jacobians (``optimistix.Newton``);
-lambda = dE*/dnu is the Lagrange multiplier. The initial guess is the
-tangent angle of the spheroid of the right branch whose reduced volume is nu
-(projected onto the M modes); below nu = 0.75 the solution is continued in nu
-from 0.75 with a tangent predictor (the spheroid is a poor guess for the
-discocyte-like oblate shapes). The final solve differentiates implicitly
-(``optimistix.ImplicitAdjoint``), so the shape and the energy are
-differentiable with respect to nu (under ``jax.grad`` and ``jax.jit``).
+solved by Newton's method with exact JAX Jacobians; lambda = dE*/dnu is the
+Lagrange multiplier. The initial guess is the tangent angle of the spheroid of
+the requested branch whose reduced volume is nu (projected onto the M modes,
+multiplier by least squares). Below nu = 0.75 the spheroid is a poor guess
+(the oblate minimisers become discocytes), so the solution is continued in nu
+from 0.75 in 12 equal steps (secant predictor, 3 Newton corrections each; for
+nu >= 0.75 the same fixed-length loop simply iterates Newton at nu). The final
+solve is ``optimistix.root_find`` with ``optimistix.Newton`` to the tolerance,
+differentiated implicitly (``optimistix.ImplicitAdjoint``), so the shape and
+the energy are differentiable with respect to nu (``jax.grad``, ``jax.jit``).
+The compiled solver is cached per (M, quadrature size, branch, tolerance).
+Diagnostics (KKT residual, convergence flag, the smallest eigenvalue of the
+Hessian of the Lagrangian on the constraint's tangent space, sign of c_1) are
+checked after the solve: RuntimeError if Newton failed, or found a stationary
+point that is not a local minimum on the requested branch.
 
 The result is scaled to unit volume (equivalent radius 1), centred (equator at
 z = 0, north pole at +z) and sampled at the n + 1 equal-arclength nodes
@@ -84,6 +91,7 @@ MIN_N = 16
 
 _CONTINUATION_START = 0.75  # below this, continue in nu from here
 _CONTINUATION_STEPS = 12
+_CORRECTIONS = 3  # Newton corrections per continuation step (the final solve converges fully)
 _MAX_NEWTON_STEPS = 40
 
 
@@ -159,11 +167,20 @@ class _Model(eqx.Module):
         _, area, volume = self.parts(c)
         return 3.0 * math.sqrt(4.0 * math.pi) * volume / area**1.5
 
+    def gradients(self, c):
+        """Reduced volume, grad E and grad nu with one (vectorised) reverse pass."""
+        values, pullback = jax.vjp(lambda c_: jnp.stack(self.parts(c_)), c)
+        rows = jax.vmap(pullback)(jnp.eye(3, dtype=values.dtype))[0]  # (3, M): grad E, grad A, grad V
+        area, volume = values[1], values[2]
+        k = 3.0 * math.sqrt(4.0 * math.pi)
+        nu = k * volume / area**1.5
+        grad_nu = k * (rows[2] / area**1.5 - 1.5 * volume * rows[1] / area**2.5)
+        return nu, rows[0], grad_nu
+
     def kkt(self, y, nu0):
         c, lam = y[:-1], y[-1]
-        grad_e = jax.grad(self.energy)(c)
-        grad_nu = jax.grad(self.reduced_volume)(c)
-        return jnp.concatenate([grad_e - lam * grad_nu, (self.reduced_volume(c) - nu0)[None]])
+        nu, grad_e, grad_nu = self.gradients(c)
+        return jnp.concatenate([grad_e - lam * grad_nu, (nu - nu0)[None]])
 
 
 # --------------------------------------------------------------------------
@@ -227,7 +244,7 @@ class StressFreeSolution(eqx.Module):
     energy: E / (8 pi kappa) of the minimiser.
     reduced_volume: nu of the solution (= the requested nu to ~1e-15).
     residual: max |KKT residual| at the returned point.
-    converged: Newton reported success (every continuation step included).
+    converged: the final Newton solve (optimistix) reported success.
     num_steps: Newton steps of the final solve.
     min_curvature: smallest eigenvalue of the Hessian of the Lagrangian
         restricted to the tangent space of the constraint (> 0: strict local
@@ -246,9 +263,14 @@ class StressFreeSolution(eqx.Module):
     lead_coefficient: jax.Array
 
 
-def _reduced_hessian_min_eig(model: _Model, c, lam):
-    hess = jax.hessian(model.energy)(c) - lam * jax.hessian(model.reduced_volume)(c)
-    g = jax.grad(model.reduced_volume)(c)
+def _reduced_hessian_min_eig(kkt_jacobian):
+    """Smallest eigenvalue of the Lagrangian's Hessian on the tangent space of nu(c) = const.
+
+    The KKT Jacobian is [[H_E - lambda H_nu, -grad nu], [grad nu^T, 0]].
+    """
+    hess = kkt_jacobian[:-1, :-1]
+    hess = 0.5 * (hess + hess.T)
+    g = kkt_jacobian[-1, :-1]
     qmat, _ = jnp.linalg.qr(g[:, None], mode="complete")
     z = qmat[:, 1:]
     return jnp.min(jnp.linalg.eigvalsh(z.T @ hess @ z))
@@ -261,8 +283,7 @@ def _solver(m: int, q: int, branch: str, tol: float):
     newton = optx.Newton(rtol=tol, atol=tol)
 
     def multiplier_guess(c):
-        ge = jax.grad(model.energy)(c)
-        gn = jax.grad(model.reduced_volume)(c)
+        _, ge, gn = model.gradients(c)
         return jnp.dot(ge, gn) / jnp.dot(gn, gn)
 
     def solve(nu):
@@ -271,21 +292,28 @@ def _solver(m: int, q: int, branch: str, tol: float):
         nu_start = jnp.maximum(nu_c, _CONTINUATION_START)
         c0 = _spheroid_coefficients(_spheroid_aspect(nu_start, branch), m)
         y0 = jnp.concatenate([c0, multiplier_guess(c0)[None]])
-        first = optx.root_find(model.kkt, newton, y0, args=nu_start, max_steps=_MAX_NEWTON_STEPS, throw=False)
-        ok0 = first.result == optx.RESULTS.successful
+
+        def newton_step(_, state):
+            y, _, nu_t = state
+            jac = jax.jacfwd(model.kkt)(y, nu_t)
+            return y - jnp.linalg.solve(jac, model.kkt(y, nu_t)), jac, nu_t
 
         def continuation(carry, frac):
-            y, nu_prev, ok = carry
+            # nu_start -> nu in equal steps: secant predictor, then Newton corrections.
+            # Step 0 (frac = 0) only corrects, i.e. iterates Newton on the spheroid guess.
+            y, y_old, nu_prev, nu_old, jac = carry
             nu_next = nu_start + (nu_c - nu_start) * frac
-            jac = jax.jacfwd(model.kkt)(y, nu_prev)
-            tangent = jnp.linalg.solve(jac, jnp.zeros_like(y).at[-1].set(1.0))  # dy/dnu
-            pred = y + tangent * (nu_next - nu_prev)
-            sol = optx.root_find(model.kkt, newton, pred, args=nu_next, max_steps=_MAX_NEWTON_STEPS, throw=False)
-            return (sol.value, nu_next, ok & (sol.result == optx.RESULTS.successful)), None
+            step_old = nu_prev - nu_old
+            slope = jnp.where(step_old == 0.0, 0.0, 1.0) / jnp.where(step_old == 0.0, 1.0, step_old)
+            pred = y + (y - y_old) * slope * (nu_next - nu_prev)
+            y_new, jac, _ = jax.lax.fori_loop(0, _CORRECTIONS, newton_step, (pred, jac, nu_next))
+            return (y_new, y, nu_next, nu_prev, jac), None
 
-        fracs = jnp.arange(1, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
-        (y_cont, _, ok_cont), _ = jax.lax.scan(continuation, (first.value, nu_start, ok0), fracs)
+        fracs = jnp.arange(0, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
+        init = (y0, y0, nu_start, nu_start, jnp.zeros((m + 1, m + 1)))
+        (y_cont, _, _, _, jac_last), _ = jax.lax.scan(continuation, init, fracs)
         y_cont = jax.lax.stop_gradient(y_cont)
+        # final solve through optimistix: Newton to tolerance, implicit differentiation w.r.t. nu
         final = optx.root_find(model.kkt, newton, y_cont, args=nu, max_steps=_MAX_NEWTON_STEPS, throw=False,
                                adjoint=optx.ImplicitAdjoint())
         y = final.value
@@ -298,9 +326,10 @@ def _solver(m: int, q: int, branch: str, tol: float):
             energy=model.energy(c),
             reduced_volume=model.reduced_volume(c),
             residual=residual,
-            converged=ok_cont & (final.result == optx.RESULTS.successful),
+            converged=final.result == optx.RESULTS.successful,
             num_steps=final.stats["num_steps"],
-            min_curvature=_reduced_hessian_min_eig(model, y_ng[:-1], y_ng[-1]),
+            # KKT Jacobian of the last continuation correction (within ~1e-8 of the solution)
+            min_curvature=_reduced_hessian_min_eig(jax.lax.stop_gradient(jac_last)),
             lead_coefficient=y_ng[0],
         )
 
@@ -450,9 +479,15 @@ def stress_free_shape(nu, branch: str = "prolate", n: int = 64, modes: int | Non
         Shape with unit volume (equivalent radius 1), equator at z = 0, north
         pole at +z, exactly mirror-symmetric, nodes at equal arclength.
     """
-    sol = solve_stress_free(nu, branch, n, modes, tol)
-    m, q = _sizes(n, modes)
-    r, z = _sampler(m, q, n)(sol.coefficients)
+    return solution_shape(solve_stress_free(nu, branch, n, modes, tol), n)
+
+
+def solution_shape(solution: StressFreeSolution, n: int = 64) -> Shape:
+    """The Shape of a ``solve_stress_free`` solution: unit volume, centred, n + 1 equal-arclength nodes."""
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % 4:
+        raise ValueError(f"n = {n!r} must be an integer multiple of 4 and >= {MIN_N}")
+    m = solution.coefficients.shape[-1]
+    r, z = _sampler(m, _default_quadrature(m), int(n))(solution.coefficients)
     return Shape(r, z)
 
 
@@ -476,8 +511,7 @@ def branch_table(nus, branch: str = "prolate", n: int = 64, modes: int | None = 
     energy, aspect, mult = [], [], []
     for v in nus:
         sol = solve_stress_free(v, branch, n, modes, tol)
-        m, q = _sizes(n, modes)
-        shape = Shape(*_sampler(m, q, n)(sol.coefficients))
+        shape = solution_shape(sol, n)
         energy.append(float(sol.energy))
         aspect.append(float(aspect_ratio(shape)))
         mult.append(float(sol.multiplier))
