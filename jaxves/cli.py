@@ -41,6 +41,9 @@ class UsageError(ValueError):
 # value checks with one-line messages naming the key
 # --------------------------------------------------------------------------
 def _show(value) -> str:
+    """A config value as it reads in TOML."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
     if isinstance(value, str):
         return repr(value)
     if isinstance(value, float) and value.is_integer() and abs(value) < 1e16:
@@ -95,6 +98,13 @@ def _check_n(label, value, err=ConfigError):
     _check_int(label, value, 8, err=err)
     if value % 4:
         raise err(f"{label} = {value} must be a multiple of 4 (and >= 8)")
+    return value
+
+
+def _check_nodes_per_panel(label, value, err=ConfigError):
+    _check_int(label, value, 1, 4, err=err)
+    if value not in (1, 2, 4):
+        raise err(f"{label} = {value} is not one of 1, 2, 4")
     return value
 
 
@@ -342,7 +352,7 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
         "dt": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
         "scheme": lambda lab, v: _check_choice(lab, v, ("sbdf1", "sbdf2")),
         "panel_order": lambda lab, v: _check_int(lab, v, 4, 64),
-        "nodes_per_panel": lambda lab, v: _check_choice(lab, str(v) if _is_number(v) else v, ("1", "2", "4")),
+        "nodes_per_panel": _check_nodes_per_panel,
         "reparametrize": _check_bool,
         "filter_strength": lambda lab, v: _check_number(lab, v, 0.0, 100.0),
         "max_area_drift": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
@@ -352,7 +362,7 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
         if key not in checks:
             raise ConfigError(f"[numerics] unknown key {key!r} (valid keys: {', '.join(checks)})")
         checked = checks[key](f"[numerics] {key}", value)
-        numerics_kwargs[key] = int(checked) if key == "nodes_per_panel" else checked
+        numerics_kwargs[key] = checked
     try:
         numerics = Numerics(**numerics_kwargs)
     except ValueError as e:
@@ -389,8 +399,6 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
 
 def resolve_target(target: str) -> RunSpec:
     """RunSpec of a preset name or a TOML configuration file."""
-    from . import presets
-
     if os.path.exists(target) or target.lower().endswith(".toml"):
         return load_config(target)
     try:
@@ -593,7 +601,7 @@ def summary(spec: RunSpec, result, wall: float) -> str:
         d = spec.dimensional
         text += (f"Dimensional setup: t_c = {d.t_c:.4g} s, E0 = {d.E0 / 1e5:.4g} kV/cm, "
                  f"E0 a = {d.potential_scale:.4g} V. ")
-    steps = int(result.metadata.get("steps", len(np.asarray(result.t)) - 1)) if isinstance(result.metadata, dict) else 0
+    steps = len(np.asarray(result.t)) - 1
     text += f"Reached t = {t_reached:.4g} of {spec.t_end:g} in {wall:.1f} s wall time ({steps} steps). "
     if result.status != 0:
         text += f"The run went unstable: {result.message}. "
@@ -663,7 +671,10 @@ def cmd_run(args) -> int:
     except ValueError as e:
         raise UsageError(f"cannot build the initial {spec.start} shape: {e}") from None
     out = args.out
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(out, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {out!r}: cannot create the folder ({e.strerror})") from None
     nc = os.path.join(out, spec.name + ".nc")
     if os.path.exists(nc):
         os.unlink(nc)  # a stale file from an earlier run would pass for this one's if interrupted early
@@ -753,9 +764,12 @@ def cmd_plot(args) -> int:
     result, info = _load_or_fail(args.result)
     out = args.out or os.path.dirname(os.path.abspath(args.result))
     name = os.path.splitext(os.path.basename(args.result))[0]
-    figs = plot.save_all(result, out, name, pulse=info["pulse"], dimensional=info["dimensional"],
-                         times=_shape_times(info), animation=not args.no_animation,
-                         title=info.get("attrs", {}).get("name") or info.get("preset") or name)
+    try:
+        figs = plot.save_all(result, out, name, pulse=info["pulse"], dimensional=info["dimensional"],
+                             times=_shape_times(info), animation=not args.no_animation,
+                             title=info.get("attrs", {}).get("name") or info.get("preset") or name)
+    except OSError as e:
+        raise UsageError(f"cannot write the figures into {out!r} ({e.strerror or e})") from None
     state = "complete" if info["complete"] else f"partial, up to t = {info['t_reached']:.4g} of {info['t_end']:g}"
     print(f"{args.result} ({state}; sequence {result.sequence}): " + ", ".join(figs.values()))
     return 0
@@ -779,7 +793,10 @@ def cmd_compare(args) -> int:
         results[label], pulses_[label] = result, info["pulse"]
     fig = plot.aspect_ratio_vs_time(results, pulses=pulses_)
     folder = os.path.dirname(os.path.abspath(args.out))
-    os.makedirs(folder, exist_ok=True)
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError as e:
+        raise UsageError(f"--out {args.out!r}: cannot create its folder ({e.strerror})") from None
     fig.savefig(args.out, dpi=200, bbox_inches="tight", pad_inches=0.04)
     print(f"wrote {args.out} ({len(results)} runs)")
     return 0

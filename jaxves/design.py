@@ -528,11 +528,13 @@ def _stack(rows):
 
 
 def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None, *, steps: int = 50,
-        learning_rate: float = 0.05, optimizer=None, has_aux: bool = False, constraint: Callable | None = None,
-        method: str = "augmented_lagrangian", penalty: float = 10.0, penalty_growth: float = 2.0,
-        max_penalty: float = 1e6, update_every: int = 5, constraint_tol: float = 1e-3,
-        parametrization: str = "transform", mode: str = "forward", value_tol: float | None = None,
-        stop: Callable | None = None, callback: Callable | None = None) -> FitResult:
+        learning_rate: float | Callable = 0.05, optimizer=None, has_aux: bool = False,
+        constraint: Callable | None = None, method: str = "augmented_lagrangian", penalty: float = 10.0,
+        penalty_growth: float = 4.0, max_penalty: float = 1e6, update_every: int = 20,
+        constraint_tol: float = 1e-3, reset_optimizer: bool = True, inner_floor: float = 0.05,
+        parametrization: str = "transform",
+        mode: str = "forward", value_tol: float | None = None, stop: Callable | None = None,
+        callback: Callable | None = None, b1: float = 0.5) -> FitResult:
     """Minimise ``objective(params)`` over a dict of parameters within bounds.
 
     Arguments:
@@ -541,17 +543,26 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
         init_params: dict name -> float or array, strictly inside the bounds.
         bounds: dict name -> (lower, upper); None or +-inf for an open side;
             missing names are unbounded.
-        steps: optimiser updates (steps + 1 evaluations of objective and gradient
-            at most: the last iterate is evaluated too).
-        learning_rate, optimizer: optax optimiser (default optax.adam(learning_rate))
-            acting on the unconstrained variables u.
+        steps: optimiser updates (at most steps + 1 evaluations of objective
+            and gradient: the last iterate is evaluated too).
+        learning_rate: float, or callable(step) -> float (a schedule, e.g.
+            optax.cosine_decay_schedule(0.1, steps)), for the default optimiser,
+            Adam, on the unconstrained variables u. A float is constant without
+            a constraint; with one it restarts every outer iteration and decays
+            (cosine) to inner_floor * learning_rate within it.
+        b1: Adam's first-moment decay (0.5 by default: the usual 0.9 makes the
+            iterates of constrained problems overshoot and orbit the optimum).
+        optimizer: any optax GradientTransformation instead (learning_rate, b1 unused).
         constraint: (params, aux) -> array g, feasible where g <= 0.
         method: 'augmented_lagrangian' (PHR merit f + sum(max(0, lam + mu g)^2 -
-            lam^2) / (2 mu); every update_every steps lam <- max(0, lam + mu g) and,
-            while the constraint is violated by more than constraint_tol without
-            halving, mu *= penalty_growth up to max_penalty) or 'penalty'
-            (f + mu/2 sum max(0, g)^2 with the same mu schedule).
+            lam^2) / (2 mu)) or 'penalty' (f + mu/2 sum max(0, g)^2). Every
+            update_every steps (an outer iteration) the multipliers become
+            lam <- max(0, lam + mu g) (AL only) and mu *= penalty_growth (up to
+            max_penalty) if the violation max(g) > constraint_tol did not fall
+            below a quarter of the previous outer iteration's.
         penalty: initial mu.
+        reset_optimizer: restart the optimiser's moments at every outer
+            iteration (the merit function changed; avoids momentum overshoot).
         parametrization: 'transform' (x = lo + (hi-lo) sigmoid(u), lo + softplus(u),
             hi - softplus(u) or u: the bounds can never be violated) or 'project'
             (optimise x itself and clip it to the bounds after every update).
@@ -579,8 +590,31 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
     x0 = {k: jnp.asarray(v, dtype=jnp.float64) for k, v in init_params.items()}
     _parse_bounds(x0, bounds)
     u = to_unbounded(x0, bounds) if parametrization == "transform" else _project(x0, bounds)
-    opt = optimizer if optimizer is not None else optax.adam(learning_rate)
-    opt_state = opt.init(u)
+    if callable(learning_rate):
+        schedule = learning_rate
+    elif constraint is not None:
+        def schedule(k, lr=float(learning_rate)):
+            # cosine restarts per outer iteration: each inner problem is solved
+            # with a decaying step, so the multiplier update sees a converged iterate
+            return lr * (inner_floor + (1.0 - inner_floor) * 0.5 * (1.0 + math.cos(math.pi * (k % update_every) / update_every)))
+    else:
+        def schedule(k, lr=float(learning_rate)):
+            return lr
+    if optimizer is None:
+        opt = optax.inject_hyperparams(optax.adam)(learning_rate=float(schedule(0)), b1=b1)
+    else:
+        opt = optimizer
+
+    def new_state(u, it):
+        state = opt.init(u)
+        return _set_lr(state, it)
+
+    def _set_lr(state, it):
+        if optimizer is None:
+            state.hyperparams["learning_rate"] = jnp.asarray(float(schedule(it)))
+        return state
+
+    opt_state = new_state(u, 0)
     merit, fn = _merit_fn(objective, has_aux, constraint, bounds, parametrization, method, mode)
     # number of constraints, from the shapes alone (traces, does not compile or run)
     m = 0
@@ -595,7 +629,7 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
     rows = []
     t0 = time.perf_counter()
     converged = False
-    best_violation = math.inf
+    last_violation = math.inf
     for it in range(steps + 1):
         (merit_v, (value, aux, g)), grad = fn(u, lam, jnp.asarray(mu))
         gnorm = float(np.sqrt(sum(float(jnp.sum(v**2)) for v in jax.tree.leaves(grad))))
@@ -615,9 +649,14 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
         if m and it > 0 and it % update_every == 0:
             if method == "augmented_lagrangian":
                 lam = jax.nn.relu(lam + mu * g)
-            if viol > constraint_tol and viol > 0.5 * best_violation:
+            if viol > constraint_tol and viol > 0.25 * last_violation:
                 mu = min(mu * penalty_growth, max_penalty)
-            best_violation = min(best_violation, viol)
+            last_violation = max(viol, 0.0)
+            if reset_optimizer:
+                opt_state = new_state(u, it)
+            # the merit changed: re-evaluate before stepping
+            (merit_v, (value, aux, g)), grad = fn(u, lam, jnp.asarray(mu))
+        opt_state = _set_lr(opt_state, it)
         updates, opt_state = opt.update(grad, opt_state, u)
         u = optax.apply_updates(u, updates)
         if parametrization == "project":

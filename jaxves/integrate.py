@@ -304,6 +304,8 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
 
     rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
     unit = physics.is_unit_viscosity_ratio()
+    # array leaves, so that a new beta or chi reuses the compiled program
+    physics = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), physics)
     state = initial_state(shape)
     e0 = pulse.amplitude(0.0)
     est0 = electric.solve(shape, state.phi, e0, physics, numerics)

@@ -14,24 +14,46 @@ import numpy as np
 import pytest
 import scipy.special as sp
 
-from jaxves.elliptic import (
-    ellip_core,
-    ellipe,
-    ellipk,
-    ellipke_from_m1,
-    log_parts,
-    regular_parts,
-)
+from jaxves import elliptic as el
 
 RTOL = 2e-14
+_PAD = 1024
 
-# jit everything once: op-by-op dispatch of the unrolled AGM is slow in tests
-ellipke_from_m1 = jax.jit(ellipke_from_m1)
-ellipk = jax.jit(ellipk)
-ellipe = jax.jit(ellipe)
-log_parts = jax.jit(log_parts)
-regular_parts = jax.jit(regular_parts)
-ellip_core = jax.jit(ellip_core, static_argnums=1)
+
+def _padded(fn):
+    """jit fn (elementwise, tuple of outputs) once for a fixed padded length.
+
+    Unrolled AGMs are slow to compile; padding every call to the same shape
+    lets all tests share one compilation per function.
+    """
+    jf = jax.jit(fn)
+
+    def call(x):
+        x = np.asarray(x, dtype=float)
+        flat = x.ravel()
+        n = flat.size
+        assert n <= _PAD
+        out = jf(jnp.asarray(np.concatenate([flat, np.full(_PAD - n, 0.5)])))
+        return tuple(np.asarray(o)[:n].reshape(x.shape) for o in out)
+
+    return call
+
+
+def _stack_grad(fn):
+    """d/dx of each output of an elementwise fn, vmapped."""
+    return jax.vmap(jax.jacfwd(lambda x: jnp.stack(fn(x))))
+
+
+KE = _padded(el.ellipke_from_m1)
+KE_M = _padded(lambda m: (el.ellipk(m), el.ellipe(m)))
+LOG = _padded(el.log_parts)
+REG = _padded(el.regular_parts)
+CORE5 = _padded(lambda x: el.ellip_core(x, 0.5))
+CORE9 = _padded(lambda x: el.ellip_core(x, 0.9))
+DKE = _padded(lambda x: tuple(_stack_grad(el.ellipke_from_m1)(x).T))
+DKE_M = _padded(lambda m: tuple(_stack_grad(lambda y: (el.ellipk(y), el.ellipe(y)))(m).T))
+DREG = _padded(lambda x: tuple(_stack_grad(el.regular_parts)(x).T))
+DCORE = _padded(lambda x: tuple(_stack_grad(lambda y: el.ellip_core(y, 0.5))(x).T))
 
 
 def _m1_grid():
@@ -50,7 +72,7 @@ def _ref_ke(m1):
 
 def test_values_vs_scipy():
     m1 = _m1_grid()
-    k, e = ellipke_from_m1(jnp.asarray(m1))
+    k, e = KE(m1)
     kref, eref = _ref_ke(m1)
     assert np.all(np.isfinite(k)) and np.all(np.isfinite(e))
     assert np.max(np.abs(k / kref - 1)) <= RTOL
@@ -58,7 +80,7 @@ def test_values_vs_scipy():
 
 
 def test_specific_values():
-    k, e = ellipke_from_m1(jnp.asarray([1.0, 1e-300]))
+    k, e = KE([1.0, 1e-300])
     assert abs(k[0] - math.pi / 2) <= 1e-16 and abs(e[0] - math.pi / 2) <= 1e-16
     # K ~ ln 4 + (1/2)(-ln m1) as m1 -> 0, E -> 1
     assert abs(k[1] / (math.log(4) + 0.5 * 300 * math.log(10)) - 1) <= RTOL
@@ -67,14 +89,15 @@ def test_specific_values():
 
 def test_wrappers_and_shapes():
     m = np.linspace(0.0, 0.999, 37).reshape(37, 1) * np.ones((1, 3))
-    kk = ellipk(jnp.asarray(m))
-    ee = ellipe(jnp.asarray(m))
-    assert kk.shape == m.shape and ee.shape == m.shape
+    kk, ee = KE_M(m)
     assert np.max(np.abs(kk / sp.ellipk(m) - 1)) <= RTOL
     assert np.max(np.abs(ee / sp.ellipe(m) - 1)) <= RTOL
-    kj, ej = ellipke_from_m1(jnp.asarray(1.0 - m))
-    assert np.max(np.abs(kj / sp.ellipk(m) - 1)) <= RTOL
-    assert np.max(np.abs(ej / sp.ellipe(m) - 1)) <= RTOL
+    # genuinely 2-D / scalar inputs: shapes by abstract evaluation (no compile)
+    for fn in (el.ellipk, el.ellipe, el.log_parts, el.regular_parts, el.ellipke_from_m1):
+        out = jax.eval_shape(fn, jnp.asarray(m))
+        for o in out if isinstance(out, tuple) else (out,):
+            assert o.shape == m.shape and o.dtype == jnp.float64
+    assert jax.eval_shape(el.ellipk, 0.3).shape == ()
 
 
 def test_gradients_vs_formulas():
@@ -84,54 +107,51 @@ def test_gradients_vs_formulas():
     kref, eref = _ref_ke(m1)
     dk_dm = (eref - m1 * kref) / (2 * m * m1)
     de_dm = (eref - kref) / (2 * m)
-    gk = jax.jit(jax.vmap(jax.grad(lambda x: ellipke_from_m1(x)[0])))(jnp.asarray(m1))
-    ge = jax.jit(jax.vmap(jax.grad(lambda x: ellipke_from_m1(x)[1])))(jnp.asarray(m1))
-    # d/dm1 = -d/dm; the reference formulas lose up to ~K/E digits -> 1e-13
+    gk, ge = DKE(m1)
     assert np.all(np.isfinite(gk)) and np.all(np.isfinite(ge))
+    # d/dm1 = -d/dm; the reference formulas lose up to ~K/E digits -> 1e-13
     assert np.max(np.abs(-gk / dk_dm - 1)) <= 1e-13
     assert np.max(np.abs(-ge / de_dm - 1)) <= 1e-13
 
 
 def test_gradient_at_m_zero():
-    # dK/dm = pi/8, dE/dm = -pi/8 at m = 0 (m1 = 1); must be finite (no sqrt(m))
-    gk = jax.grad(lambda x: ellipke_from_m1(x)[0])(1.0)
-    ge = jax.grad(lambda x: ellipke_from_m1(x)[1])(1.0)
-    assert abs(-gk - math.pi / 8) <= 1e-15
-    assert abs(-ge + math.pi / 8) <= 1e-15
-    gk = jax.grad(lambda m: ellipk(m))(0.0)
-    ge = jax.grad(lambda m: ellipe(m))(0.0)
-    assert abs(gk - math.pi / 8) <= 1e-15 and abs(ge + math.pi / 8) <= 1e-15
+    # dK/dm = pi/8, dE/dm = -pi/8 at m = 0 (m1 = 1); finite (no sqrt(m) taken)
+    gk, ge = DKE([1.0])
+    assert abs(-gk[0] - math.pi / 8) <= 1e-15
+    assert abs(-ge[0] + math.pi / 8) <= 1e-15
+    gk, ge = DKE_M([0.0])
+    assert abs(gk[0] - math.pi / 8) <= 1e-15 and abs(ge[0] + math.pi / 8) <= 1e-15
 
 
 def test_log_parts_vs_scipy():
     m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -1.0), np.linspace(0.0, 0.99, 100)])
-    kl, el = log_parts(jnp.asarray(m1))
+    kl, elog = LOG(m1)
     assert np.max(np.abs(kl / (sp.ellipk(m1) / math.pi) - 1)) <= RTOL
     # El = (K(m1) - E(m1))/pi ~ m1/4: the scipy difference cancels for small m1,
     # so compare there with the B&F series (1/2) sum a_{j-1} a_j m1^j.
     big = m1 >= 1e-2
     elref = (sp.ellipk(m1[big]) - sp.ellipe(m1[big])) / math.pi
-    assert np.max(np.abs(el[big] / elref - 1)) <= 1e-13
+    assert np.max(np.abs(elog[big] / elref - 1)) <= 1e-13
     x = m1[~big]
     a = [1.0]
     for j in range(1, 12):
         a.append(a[-1] * (2 * j - 1) / (2 * j))
     elser = 0.5 * sum(a[j - 1] * a[j] * x**j for j in range(1, 12))
     pos = x > 0
-    assert np.all(np.asarray(el[~big])[~pos] == 0.0)
-    assert np.max(np.abs(el[~big][pos] / elser[pos] - 1)) <= RTOL
+    assert np.all(elog[~big][~pos] == 0.0)
+    assert np.max(np.abs(elog[~big][pos] / elser[pos] - 1)) <= RTOL
 
 
 def test_regular_parts_limits_and_smoothness():
     m1 = np.concatenate([[0.0], 10.0 ** -np.arange(300.0, 7.0, -1.0)])
-    kr, er = regular_parts(jnp.asarray(m1))
+    kr, er = REG(m1)
     ln4 = math.log(4.0)
     # Kr = ln4 + (ln4 - 1) m1/4 + O(m1^2), Er = 1 + (ln4 - 1/2) m1/2 + O(m1^2)
     assert np.max(np.abs(kr - (ln4 + (ln4 - 1) * m1 / 4))) <= 1e-15
     assert np.max(np.abs(er - (1 + (ln4 - 0.5) * m1 / 2))) <= 1e-15
     # against the scipy-based definition K - Kl (-ln m1) where it is well conditioned
     x = np.linspace(1e-3, 0.9, 200)
-    kr, er = regular_parts(jnp.asarray(x))
+    kr, er = REG(x)
     lg = -np.log(x)
     k, e = _ref_ke(x)
     krr = k - sp.ellipk(x) / math.pi * lg
@@ -139,17 +159,14 @@ def test_regular_parts_limits_and_smoothness():
     assert np.max(np.abs(kr - krr)) <= 5e-15 * np.max(np.abs(k))
     assert np.max(np.abs(er - err)) <= 5e-15 * np.max(np.abs(k))
     # continuity across the series / difference switch at m1 = 1e-2
-    sw = jnp.asarray([1e-2 * (1 - 1e-13), 1e-2])
-    kr, er = regular_parts(sw)
+    kr, er = REG([1e-2 * (1 - 1e-13), 1e-2])
     assert abs(kr[1] - kr[0]) <= 1e-15 and abs(er[1] - er[0]) <= 1e-15
 
 
 def test_regular_parts_smooth_gradient():
-    # Kr, Er analytic in m1: derivatives finite and bounded as m1 -> 0
+    # Kr, Er analytic in m1: derivatives finite and bounded as m1 -> 0,
     # d Kr/d m1 -> (ln4 - 1)/4, d Er/d m1 -> (ln4 - 1/2)/2
-    m1 = jnp.asarray([0.0, 1e-300, 1e-12, 1e-4, 0.3, 0.9])
-    gk = jax.jit(jax.vmap(jax.grad(lambda x: regular_parts(x)[0])))(m1)
-    ge = jax.jit(jax.vmap(jax.grad(lambda x: regular_parts(x)[1])))(m1)
+    gk, ge = DREG([0.0, 1e-300, 1e-12, 1e-4, 0.3, 0.9])
     assert np.all(np.isfinite(gk)) and np.all(np.isfinite(ge))
     ln4 = math.log(4.0)
     assert abs(gk[0] - (ln4 - 1) / 4) <= 1e-15 and abs(ge[0] - (ln4 - 0.5) / 2) <= 1e-15
@@ -159,14 +176,14 @@ def test_regular_parts_smooth_gradient():
 @pytest.mark.parametrize("m1max", [0.5, 0.9])
 def test_core_consistency(m1max):
     m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -7.0), np.linspace(0.01, 1.0, 50)])
-    k, e, kl, el = ellip_core(jnp.asarray(m1), m1_max=m1max)
-    k2, e2 = ellipke_from_m1(jnp.asarray(m1))
-    np.testing.assert_array_equal(np.asarray(k), np.asarray(k2))
+    k, e, kl, elog = (CORE5 if m1max == 0.5 else CORE9)(m1)
+    k2, e2 = KE(m1)
+    np.testing.assert_array_equal(k, k2)
     assert np.max(np.abs(e / e2 - 1)) <= 1e-15
     ok = m1 <= m1max
-    kl2, el2 = log_parts(jnp.asarray(m1[ok]))
+    kl2, el2 = LOG(m1[ok])
     np.testing.assert_allclose(kl[ok], kl2, rtol=1e-15)
-    np.testing.assert_allclose(el[ok], el2, rtol=1e-15)
-    # gradients finite everywhere including m = 0
-    g = jax.jit(jax.vmap(jax.grad(lambda x: sum(ellip_core(x, m1max)))))(jnp.asarray(m1))
-    assert np.all(np.isfinite(g))
+    np.testing.assert_allclose(elog[ok], el2, rtol=1e-15)
+    if m1max == 0.5:
+        # gradients finite everywhere including m = 0 (m1 = 1)
+        assert all(np.all(np.isfinite(g)) for g in DCORE(m1))

@@ -9,7 +9,7 @@ Tolerance: 1e-12 relative to the kernel scale S = int |integrand| dphi.  Any
 quadrature or closed-form evaluation has rounding error ~ eps * S (the value
 itself can be much smaller than S by cancellation, e.g. a double layer with
 xh . n changing sign around the ring), so |err| <= 1e-12 S is the meaningful
-"~1e-12 relative" test.  Measured errors are <= ~3e-14 S.
+"~1e-12 relative" test.  Measured errors are <= 1.6e-15 S.
 """
 import functools
 import math
@@ -36,6 +36,8 @@ J_LS = jax.jit(laplace_single)
 J_LD = jax.jit(laplace_double)
 J_SS = jax.jit(stokes_single)
 J_SD = jax.jit(stokes_double)
+_PAD = 512  # every batched evaluation is padded to this length: one compile per kernel
+_PAD_PT = (1.3, 0.4, 0.6, 0.8, 0.5, -0.2)
 
 
 # ----------------------------------------------------------------- reference
@@ -139,19 +141,43 @@ CASES = _cases()
 
 
 def _eval_all(r, z, nr, nz, r0, z0):
-    a = [jnp.asarray(np.asarray(x, dtype=float)) for x in (r, z, nr, nz, r0, z0)]
-    return {
+    """All four kernels at 1-D arrays of points (padded to _PAD) -> numpy."""
+    cols = [np.broadcast_to(np.asarray(x, dtype=float), np.shape(r)).ravel() for x in (r, z, nr, nz, r0, z0)]
+    n = cols[0].size
+    assert n <= _PAD
+    a = [jnp.asarray(np.concatenate([c, np.full(_PAD - n, p)])) for c, p in zip(cols, _PAD_PT)]
+    out = {
         "ls": J_LS(a[0], a[1], a[4], a[5]),
         "ld": J_LD(*a),
         "ss": J_SS(a[0], a[1], a[4], a[5]),
         "sd": J_SD(*a),
     }
+    return {k: tuple(np.asarray(x)[:n] for x in v) for k, v in out.items()}
+
+
+_NEEDED = {1: 3, 3: 3, 5: 3}
+
+
+@jax.jit
+def _u_both_jit(r, z, r0, z0):
+    g = kn._geometry(r, z, r0, z0)
+    closed = kn._u_closed(g, _NEEDED, jnp.asarray(True))
+    trap = kn._u_trap(g, _NEEDED, jnp.asarray(False))
+    return g, closed, trap
+
+
+def _u_both(r, z, r0, z0):
+    """Both U(n, p) branches, forced, for all n <= 3, p in {1, 3, 5} (padded to 64)."""
+    cols = [np.broadcast_to(np.asarray(x, dtype=float), np.shape(r)).ravel() for x in (r, z, r0, z0)]
+    n = cols[0].size
+    a = [jnp.asarray(np.concatenate([c, np.full(64 - n, p)])) for c, p in zip(cols, (1.3, 0.4, 0.5, -0.2))]
+    return jax.tree_util.tree_map(lambda x: np.asarray(x)[:n], _u_both_jit(*a))
 
 
 @functools.lru_cache(maxsize=None)
 def _cases_eval():
     """All kernels at all CASES in one batched call per kernel (compiled once)."""
-    return {k: tuple(np.asarray(x) for x in v) for k, v in _eval_all(*zip(*CASES)).items()}
+    return _eval_all(*(np.array(c) for c in zip(*CASES)))
 
 
 def test_reference_against_scipy_quad():
@@ -178,8 +204,8 @@ def test_kernels_vs_brute_force():
             err = np.max(np.abs(g - val[key]) / np.where(sca[key] > 0, sca[key], 1.0))
             worst[key] = max(worst.get(key, 0.0), err)
             assert err <= TOL, (key, case, err, _m1(case[0], case[1], case[4], case[5]))
-    # the real margin (informative; measured ~1e-14)
-    assert max(worst.values()) <= 1e-13, worst
+    # the real margin: measured <= 1.6e-15 (relative to int |f|)
+    assert max(worst.values()) <= 2e-14, worst
 
 
 def test_laplace_single_closed_form():
@@ -192,13 +218,12 @@ def test_laplace_single_closed_form():
     Q = (r + r0) ** 2 + (z - z0) ** 2
     m1 = ((r - r0) ** 2 + (z - z0) ** 2) / Q
     ref = sp.ellipkm1(m1) / (np.pi * np.sqrt(Q))
-    v, _ = J_LS(jnp.asarray(r), jnp.asarray(z), r0, z0)
+    v = _eval_all(r, z, 0.0, 1.0, r0, z0)["ls"][0]
     np.testing.assert_allclose(v, ref, rtol=5e-15)
 
 
 def test_branches_agree_at_split():
     """Closed form and trapezoid U(n, p) agree at m1 = M1_SPLIT to 1e-13."""
-    needed = {1: 3, 3: 3, 5: 3}
     rng = np.random.default_rng(7)
     pts = []
     for _ in range(12):
@@ -212,9 +237,7 @@ def test_branches_agree_at_split():
             else:
                 hi = mid
         pts.append((r0 + lo * math.cos(a), z0 + lo * math.sin(a), r0, z0))
-    g = kn._geometry(*(np.array(c) for c in zip(*pts)))
-    closed = kn._u_closed(g, needed, jnp.asarray(True))
-    trap = kn._u_trap(g, needed, jnp.asarray(False))
+    _, closed, trap = _u_both(*(np.array(c) for c in zip(*pts)))
     worst = max(float(np.max(np.abs(np.asarray(closed[k][0]) / np.asarray(trap[k]) - 1))) for k in closed)
     assert worst <= 1e-13, worst
 
@@ -224,13 +247,11 @@ def test_trapezoid_converged():
     P, b = 2.0, 1.0  # r0 = 1: Q = 4, m1 = 1/2, m = 1/2
     phi = 2 * np.pi * np.arange(2000) / 2000
     u = 1 - np.cos(phi)
-    g = kn._geometry(*_point_with(P, b))
-    trap = kn._u_trap(g, {1: 3, 3: 3, 5: 3}, jnp.asarray(False))
-    Qv = float(g["Q"])
+    g, _, trap = _u_both(*(np.array([x]) for x in _point_with(P, b)))
     for (n, p), v in trap.items():
-        ref = 2 * np.pi * np.mean(u**n * (float(g["P"]) + float(g["b"]) * u) ** (-p / 2))
-        assert abs(float(v) / ref - 1) <= 2e-15
-    assert abs(float(g["P"]) / Qv - 0.5) < 1e-14
+        ref = 2 * np.pi * np.mean(u**n * (g["P"][0] + g["b"][0] * u) ** (-p / 2))
+        assert abs(v[0] / ref - 1) <= 2e-15
+    assert abs(g["P"][0] / g["Q"][0] - 0.5) < 1e-14
 
 
 def _point_with(P, b):
@@ -280,9 +301,9 @@ def test_log_subtracted_part_is_smooth(key):
         scale = np.max(np.abs(arr), axis=0)
         coef, *_ = np.linalg.lstsq(V, arr, rcond=None)
         res = np.max(np.abs(V @ coef - arr), axis=0) / scale
-        if must_fit:
+        if must_fit:  # measured 2e-15 (ls), 2e-14 (ss), 9e-12 (ld), 2e-11 (sd)
             assert np.all(res <= 1e-9), res
-        elif single:
+        else:  # measured 4e-2 (ls), 5e-2 (ss), 3e-2 (ld), 3e-4 (sd)
             assert np.max(res) >= 1e-4, res
     nts = len(ts)
     for sl in (slice(nt, nt + nts), slice(nt + nts, nt + 2 * nts)):
@@ -312,10 +333,9 @@ def test_u_log_coefficients():
     m1 = 0.1 * (1 + np.cos(np.pi * (k - 0.5) / 40))  # Chebyshev points in (0, 0.2)
     # fixed Q = 4 r0^2: r = (1 - m1) r0, (z - z0)^2 = r0^2 (4 m1 - m1^2)
     r0 = 0.65
-    g = kn._geometry((1 - m1) * r0, r0 * np.sqrt(4 * m1 - m1**2), r0, 0.0)
+    g, U, _ = _u_both((1 - m1) * r0, r0 * np.sqrt(4 * m1 - m1**2), r0, 0.0)
     assert np.allclose(np.asarray(g["Q"]), 4 * r0**2, rtol=1e-14)
     m1 = np.asarray(g["P"]) / np.asarray(g["Q"])
-    U = kn._u_closed(g, {1: 3, 3: 3, 5: 3}, jnp.asarray(True))
     V = np.polynomial.chebyshev.chebvander(m1 / 0.1 - 1, 12)
     lg = -np.log(m1)
     for key, (v, lc) in U.items():
@@ -386,45 +406,46 @@ _FD = np.array([-2.0, -1.0, 1.0, 2.0])
 _FD_W = np.array([1.0, -8.0, 8.0, -1.0]) / 12.0
 
 
+def _grid_points():
+    """(target x source) grid on a unit-sphere meridian, sources shifted by 1e-3:
+    includes r = 0 and r0 = 0 (axis), near-coincident pairs and all m ranges."""
+    t0 = np.linspace(0, np.pi, 9)
+    t = np.linspace(0, np.pi, 17)
+    T0, T = np.meshgrid(t0, t, indexing="ij")
+    return np.stack([np.sin(T), np.cos(T) + 1e-3, np.sin(T), np.cos(T), np.sin(T0), np.cos(T0)], -1).reshape(-1, 6)
+
+
+def _f_numpy(key, got):
+    """_scalar_fn evaluated from batched kernel outputs."""
+    v, lc = got[key]
+    w = np.arange(1, v[0].size + 1, dtype=float).reshape(v.shape[1:])
+    ax = tuple(range(1, v.ndim))
+    return np.sum(w * v, axis=ax) + 0.37 * np.sum(w * lc, axis=ax)
+
+
 @pytest.mark.parametrize("key", ["ls", "ld", "ss", "sd"])
 def test_gradients_finite_and_match_fd(key):
     f = _scalar_fn(key)
-    pts = np.concatenate([GRAD_POINTS, EXTREME_POINTS])
-    gf = jax.jit(jax.vmap(jax.grad(f)))
-    g = np.asarray(gf(jnp.asarray(pts)))
-    assert np.all(np.isfinite(g)), (key, g)
+    pts = np.concatenate([GRAD_POINTS, EXTREME_POINTS, _grid_points()])
+    g_all = np.asarray(jax.jit(jax.vmap(jax.grad(f)))(jnp.asarray(pts)))
+    assert np.all(np.isfinite(g_all)), key
+    g = g_all[: len(GRAD_POINTS)]
     # 5-point central differences for GRAD_POINTS, all evaluated in one batch;
-    # h = 1e-3 of the local length scale: truncation (h/L)^4 ~ 1e-12,
+    # h = 1e-3 of the local length scale L: truncation (h/L)^4 ~ 1e-12,
     # rounding eps |f| / h ~ 1e-13 |f| / L.
     x = GRAD_POINTS
     dist = np.minimum(np.hypot(x[:, 0] - x[:, 4], x[:, 1] - x[:, 5]), 1.0)
     h = 1e-3 * dist
     eye = np.eye(6)
     xs = x[:, None, None, :] + _FD[None, None, :, None] * h[:, None, None, None] * eye[None, :, None, :]
-    fall = np.asarray(jax.jit(jax.vmap(f))(jnp.asarray(np.concatenate([xs.reshape(-1, 6), x]))))
+    allx = np.concatenate([xs.reshape(-1, 6), x])
+    fall = _f_numpy(key, _eval_all(*allx.T))
     fv = fall[: xs.size // 6].reshape(len(x), 6, 4)
     fd = np.sum(fv * _FD_W, axis=-1) / h[:, None]
     f0 = np.abs(fall[xs.size // 6 :])
     for i in range(len(x)):
         scale = f0[i] / dist[i] + np.max(np.abs(g[i]))
         np.testing.assert_allclose(g[i], fd[i], atol=1e-8 * scale, err_msg=f"{key} {x[i]}")
-
-
-def test_gradients_finite_batched():
-    """Gradient of a sum over a (target x source) array incl. axis points, near-coincident."""
-    t0 = np.linspace(0, np.pi, 9)
-    t = np.linspace(0, np.pi, 17)
-    r0, z0 = np.sin(t0)[:, None], np.cos(t0)[:, None]
-    r, z = np.sin(t)[None, :], np.cos(t)[None, :] + 1e-3  # r = 0 at the ends
-    nr, nz = np.sin(t)[None, :], np.cos(t)[None, :]
-
-    def total(r, z, r0, z0):
-        v, lc = stokes_double(r, z, nr, nz, r0, z0)
-        return jnp.sum(v) + jnp.sum(lc)
-
-    gs = jax.jit(jax.grad(total, argnums=(0, 1, 2, 3)))(*(jnp.asarray(a) for a in (r, z, r0, z0)))
-    for g in gs:
-        assert np.all(np.isfinite(g))
 
 
 # ----------------------------------------------------------------- interface
@@ -435,19 +456,21 @@ def test_broadcasting_and_shapes():
     r, z = np.sin(t)[None, :], np.cos(t)[None, :]
     nr, nz = np.sin(t)[None, :], np.cos(t)[None, :]
     args = [jnp.asarray(a) for a in (r, z, nr, nz, r0, z0)]
-    v, lc = J_LS(args[0], args[1], args[4], args[5])
-    assert v.shape == lc.shape == (5, 7)
-    v, lc = J_LD(*args)
-    assert v.shape == lc.shape == (5, 7)
-    M, lc = J_SS(args[0], args[1], args[4], args[5])
-    assert M.shape == lc.shape == (5, 7, 2, 2)
+    a4 = [args[i] for i in (0, 1, 4, 5)]
+    # shapes via abstract evaluation (no compilation)
+    for kern, a, shape in [
+        (laplace_single, a4, (5, 7)),
+        (laplace_double, args, (5, 7)),
+        (stokes_single, a4, (5, 7, 2, 2)),
+        (stokes_double, args, (5, 7, 2, 2)),
+    ]:
+        v, lc = jax.eval_shape(kern, *a)
+        assert v.shape == lc.shape == shape and v.dtype == jnp.float64
     T, lc = J_SD(*args)
-    assert T.shape == lc.shape == (5, 7, 2, 2)
     # elementwise: compare entries with the brute-force reference
     for i, j in [(0, 0), (2, 3), (4, 6)]:
         val, sca = reference(r[0, j], z[0, j], nr[0, j], nz[0, j], r0[i, 0], z0[i, 0])
         assert np.max(np.abs(T[i, j] - val["sd"]) / np.where(sca["sd"] > 0, sca["sd"], 1)) <= TOL
-        assert np.max(np.abs(M[i, j] - val["ss"]) / np.where(sca["ss"] > 0, sca["ss"], 1)) <= TOL
     # python scalars / ints accepted
     v, _ = J_LS(1, 0, 0, 1)
     assert abs(float(v) - 1 / (2 * math.sqrt(2))) <= 1e-15  # 2 pi / (4 pi sqrt(2))

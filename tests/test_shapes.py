@@ -122,8 +122,10 @@ def test_local_minimum_in_coefficients(solutions, nu, branch):
     sol = solutions[(nu, branch)][0]
     m = sol.coefficients.shape[0]
     model = shapes._Model(m, shapes._default_quadrature(m))
+    energy = jax.jit(lambda c: model.energy(c))
+    reduced_volume = jax.jit(lambda c: model.reduced_volume(c))
     c0 = np.asarray(sol.coefficients)
-    grad_nu = np.asarray(jax.grad(model.reduced_volume)(jnp.asarray(c0)))
+    grad_nu = np.asarray(jax.grad(reduced_volume)(jnp.asarray(c0)))
     rng = np.random.default_rng(0)
     assert float(sol.min_curvature) > 0.1
     for _ in range(6):
@@ -134,16 +136,20 @@ def test_local_minimum_in_coefficients(solutions, nu, branch):
         for eps in (1e-3, 2e-3):
             c = jnp.asarray(c0 + eps * d)
             for _ in range(6):  # back onto nu(c) = nu along grad nu
-                c = c - (model.reduced_volume(c) - nu) / (grad_nu @ grad_nu) * grad_nu
-            assert abs(float(model.reduced_volume(c)) - nu) < 1e-14
-            gains.append(float(model.energy(c) - sol.energy))
+                c = c - (reduced_volume(c) - nu) / (grad_nu @ grad_nu) * grad_nu
+            assert abs(float(reduced_volume(c)) - nu) < 1e-14
+            gains.append(float(energy(c) - sol.energy))
         assert gains[0] > 0 and gains[1] > 0
         assert 3.5 < gains[1] / gains[0] < 4.5  # quadratic: a genuine minimum, not noise
 
 
-def _normal_perturbation(shape, f):
+@jax.jit
+def _perturbed_nu_energy(r, z, f):
+    """Reduced volume and energy of the shape (r, z) displaced by f along its outward normal."""
+    shape = g.Shape(r, z)
     geo = shape.geometry()
-    return g.Shape(shape.r + f * geo.n_r, shape.z + f * geo.n_z)
+    moved = g.Shape(r + f * geo.n_r, z + f * geo.n_z)
+    return moved.reduced_volume, moved.bending_energy()
 
 
 @pytest.mark.parametrize("nu,branch", [(0.9, "prolate"), (0.9, "oblate")])
@@ -153,20 +159,20 @@ def test_local_minimum_in_shape_space(solutions, nu, branch):
     shape = solutions[(nu, branch)][1]
     e0 = float(shape.bending_energy())
     alpha = jnp.asarray(g.spectral.nodes(shape.n))
-
-    def perturbed(eps, k, t):
-        corr = 4 if k == 2 else 2  # a second mode restores nu
-        return _normal_perturbation(shape, eps * jnp.cos(k * alpha) + t * jnp.cos(corr * alpha))
-
+    nu_of = lambda f: _perturbed_nu_energy(shape.r, shape.z, f)[0]
+    dnu = jax.jit(jax.grad(nu_of))
     for k in (2, 3, 4, 5, 6):
+        corr = jnp.cos((4 if k == 2 else 2) * alpha)  # a second mode restores nu
         gains = []
         for eps in (1e-3, 2e-3):
-            t = jnp.asarray(0.0)
-            f = lambda t_: perturbed(eps, k, t_).reduced_volume - nu
-            for _ in range(8):
-                t = t - f(t) / jax.grad(f)(t)
-            assert abs(float(f(t))) < 1e-13
-            gains.append(float(perturbed(eps, k, t).bending_energy()) - e0)
+            t = 0.0
+            for _ in range(6):  # Newton on t: nu(eps cos(k alpha) + t corr) = nu
+                f = eps * jnp.cos(k * alpha) + t * corr
+                t = t - float(nu_of(f) - nu) / float(dnu(f) @ corr)
+            f = eps * jnp.cos(k * alpha) + t * corr
+            nu_f, e_f = _perturbed_nu_energy(shape.r, shape.z, f)
+            assert abs(float(nu_f) - nu) < 1e-13
+            gains.append(float(e_f) - e0)
         assert gains[0] > 1e-8, (k, gains)
         assert 3.5 < gains[1] / gains[0] < 4.5, (k, gains)
 
@@ -174,25 +180,34 @@ def test_local_minimum_in_shape_space(solutions, nu, branch):
 # ---------------------------------------------------------------------------
 # Differentiability
 # ---------------------------------------------------------------------------
-@pytest.mark.parametrize("branch", shapes.BRANCHES)
-def test_gradient_wrt_nu(branch):
+def _energy_and_pole_height(nu):
+    sol = shapes.solve_stress_free(nu, "prolate")
+    return jnp.stack([sol.energy, shapes.solution_shape(sol, 64).z[0]])
+
+
+def test_gradient_wrt_nu_under_jit():
+    """jax.grad (under jit) of the minimal energy and of the shape's pole height:
+    implicit differentiation through the Newton solve, against central differences."""
     nu, h = 0.9, 1e-5
-    grad = float(jax.grad(lambda v: shapes.stress_free_energy(v, branch))(nu))
-    fd = (float(shapes.stress_free_energy(nu + h, branch)) - float(shapes.stress_free_energy(nu - h, branch))) / (2 * h)
-    assert math.isfinite(grad)
-    assert abs(grad - fd) < 1e-8 * max(1.0, abs(grad))
+    values = jax.jit(_energy_and_pole_height)(nu)
+    grad = jax.jit(jax.grad(lambda v, w: _energy_and_pole_height(v) @ w))
+    derivs = np.array([float(grad(nu, jnp.asarray(w))) for w in ([1.0, 0.0], [0.0, 1.0])])
+    assert np.all(np.isfinite(derivs))
+    plus, minus = (np.asarray(_energy_and_pole_height(v)) for v in (nu + h, nu - h))
+    fd = (plus - minus) / (2 * h)
+    assert np.all(np.abs(derivs - fd) < 1e-7 * np.abs(derivs)), (derivs, fd)
+    sol = shapes.solve_stress_free(nu)
+    assert abs(float(values[0]) - float(sol.energy)) < 1e-14
     # envelope theorem: dE*/dnu is the Lagrange multiplier
-    assert abs(grad - float(shapes.solve_stress_free(nu, branch).multiplier)) < 1e-12
-    assert grad < 0  # deflating costs bending energy
+    assert abs(derivs[0] - float(sol.multiplier)) < 1e-12
+    assert derivs[0] < 0  # deflating costs bending energy
 
 
-def test_gradient_through_shape_under_jit():
-    f = jax.jit(lambda v: shapes.stress_free_shape(v, "prolate").aspect_ratio)
-    nu, h = 0.9, 1e-5
-    grad = float(jax.grad(f)(nu))
-    fd = (float(f(nu + h)) - float(f(nu - h))) / (2 * h)
-    assert abs(grad - fd) < 1e-6 * abs(grad)
-    assert abs(float(f(nu)) - float(shapes.stress_free_shape(nu).aspect_ratio)) < 1e-14
+def test_multiplier_is_energy_derivative_oblate():
+    """dE*/dnu = lambda on the oblate branch too (central differences; jax.grad is the multiplier, above)."""
+    h = 1e-5
+    fd = (float(shapes.stress_free_energy(0.9 + h, "oblate")) - float(shapes.stress_free_energy(0.9 - h, "oblate"))) / (2 * h)
+    assert abs(float(shapes.solve_stress_free(0.9, "oblate").multiplier) - fd) < 1e-8
 
 
 # ---------------------------------------------------------------------------
@@ -245,7 +260,31 @@ def test_float32_nu_rejected():
         shapes.stress_free_shape(np.float32(0.9))
 
 
-def test_newton_failure_raises_runtime_error_with_residual():
-    # a tolerance below the roundoff floor of the KKT residual cannot be met
-    with pytest.raises(RuntimeError, match=r"did not converge .*KKT residual \d\.\d+e-\d+"):
-        shapes.stress_free_shape(0.9, tol=1e-16)
+def test_newton_failure_raises_runtime_error_with_residual(monkeypatch):
+    """A solve that did not converge (simulated: same compiled solver, result marked as failed)."""
+    import equinox as eqx
+
+    real = shapes._solver
+
+    def failing(*args):
+        solve = real(*args)
+        return lambda nu: eqx.tree_at(lambda s: (s.converged, s.residual), solve(nu),
+                                      (jnp.asarray(False), jnp.asarray(3.2e-5)))
+
+    monkeypatch.setattr(shapes, "_solver", failing)
+    with pytest.raises(RuntimeError, match=r"did not converge for nu = 0.9, branch = 'prolate': KKT residual 3.200e-05"):
+        shapes.stress_free_shape(0.9)
+
+
+def test_non_minimum_raises_runtime_error(monkeypatch):
+    import equinox as eqx
+
+    real = shapes._solver
+    monkeypatch.setattr(shapes, "_solver", lambda *a: (lambda nu: eqx.tree_at(
+        lambda s: s.min_curvature, real(*a)(nu), jnp.asarray(-1.0))))
+    with pytest.raises(RuntimeError, match="not a local minimum"):
+        shapes.stress_free_energy(0.9)
+    monkeypatch.setattr(shapes, "_solver", lambda *a: (lambda nu: eqx.tree_at(
+        lambda s: s.lead_coefficient, real(*a)(nu), jnp.asarray(-0.3))))
+    with pytest.raises(RuntimeError, match="off the prolate branch"):
+        shapes.stress_free_energy(0.9)

@@ -1,0 +1,481 @@
+"""Validation of jaxves against the seed paper's cases (every preset, to its end time).
+
+    python -m jaxves.validate                      # all presets, n=32 dt=0.05, rerun at n=64 dt=0.025
+    python -m jaxves.validate --cases dc-beta2 up-tm --fine-n 0   # a subset, no fine rerun
+    python -m jaxves.validate --n 16 --t-end 2 --cases dc-beta2 --out /tmp/v   # quick smoke run
+
+For every preset the run is checked against what the seed reports
+(DESIGN.md section 5, reference/paper.json) and repeated at a finer resolution
+(--fine-n, --fine-dt) to tell whether the outcome (transition sequence, final
+shape kind) and the final aspect ratio (to --ar-tol) are converged. A case is
+PASS when the coarse run agrees with the seed, and FINDING otherwise (with the
+fine run as evidence: a disagreement that persists under refinement is a
+finding about the model/method, one that disappears is a resolution effect).
+Nothing is tuned.
+
+Output (in --out, default benchmarks/results/validation): report.md (the
+table, per-case checks, conservation table, beta=4.6 start comparison),
+summary.json (every metric), arvst.png (aspect ratio versus time of the six
+beta=2 pulses, as the seed's Fig. arvst; arvst_fine.png the same at the fine
+resolution), <case>_shapes.png (shape montage at the preset's shape_times),
+and for the beta=4.6 pair the aspect ratio, TMP and Maxwell-stress figures of
+both starts. Figures come from :mod:`jaxves.plot`.
+
+Like every entry point this module switches float64 on when run as a script;
+imported as a library (``run_validation``) it requires float64 to be enabled
+by the caller.
+"""
+from __future__ import annotations
+
+import argparse
+import datetime
+import json
+import math
+import os
+import platform
+import sys
+import time
+
+import numpy as np
+
+DEFAULT_OUT = os.path.join("benchmarks", "results", "validation")
+BETA2_PULSES = ("dc-beta2", "up-half-tm", "bp-half-tm", "up-tm", "bp-tm", "up-2tm")
+SEED_CONSERVATION_N220 = dict(dA=(0.0041, 0.0006, 0.0019), dV=(0.0089, 0.0098, 0.0101))  # percent
+
+
+# --------------------------------------------------------------------------
+# running
+# --------------------------------------------------------------------------
+def physics_of(preset):
+    """jaxves.Physics with array leaves, so that every preset shares one compiled program per (n, dt)."""
+    import jax.numpy as jnp
+
+    from .config import Physics
+
+    return Physics(**{k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in preset.physics.items()})
+
+
+_SHAPES: dict = {}
+
+
+def initial_shape(preset, n):
+    """The preset's initial shape (stress-free or spheroid at nu, on its branch), cached."""
+    from . import cli, geometry, shapes
+
+    nu = float(preset.physics["nu"])
+    key = (preset.start, preset.branch, nu, max(n, 32))
+    if key not in _SHAPES:
+        if preset.start == "stress-free":
+            _SHAPES[key] = shapes.stress_free_shape(nu, preset.branch, n=max(n, 32))
+        else:
+            _SHAPES[key] = geometry.spheroid(cli.spheroid_aspect_ratio(nu, preset.branch), n=max(n, 32))
+    return _SHAPES[key]
+
+
+def run_case(preset, n, dt, scheme="sbdf2", t_end=None, save_every=0.05):
+    """Simulate a preset; returns (Result, cpu seconds, wall seconds)."""
+    import warnings
+
+    from .config import Numerics
+    from .integrate import simulate
+
+    t_end = preset.t_end if t_end is None else min(float(t_end), preset.t_end)
+    shape = initial_shape(preset, n)
+    numerics = Numerics(n=n, dt=dt, scheme=scheme)
+    c0, w0 = time.process_time(), time.perf_counter()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        result = simulate(shape, physics_of(preset), preset.pulse, t_end, numerics=numerics,
+                          save_every=max(save_every, dt), throw=False)
+    return result, time.process_time() - c0, time.perf_counter() - w0
+
+
+def warm_up(n, dt, scheme="sbdf2", save_every=0.05):
+    """Compile the (n, dt) program once on a short DC run; returns (cpu, wall) seconds."""
+    from . import presets
+
+    p = presets.get("dc-beta2")
+    spf = max(1, int(round(max(save_every, dt) / dt)))
+    _, cpu, wall = run_case(p, n, dt, scheme, t_end=25 * spf * dt, save_every=save_every)
+    return cpu, wall
+
+
+# --------------------------------------------------------------------------
+# metrics and checks
+# --------------------------------------------------------------------------
+def _at(result, time_):
+    t = np.asarray(result.t, dtype=float)
+    return int(np.argmin(np.abs(t - time_)))
+
+
+def last_crossing_time(result, below=True):
+    """Time of the last crossing of AR = 1 (downwards if below) or nan."""
+    t = np.asarray(result.t, dtype=float)
+    ar = np.asarray(result.aspect_ratio, dtype=float)
+    s = ar < 1.0 if below else ar > 1.0
+    idx = np.nonzero(s[1:] & ~s[:-1])[0]
+    return float(t[idx[-1] + 1]) if idx.size else float("nan")
+
+
+def metrics(result, cpu, wall):
+    ar = np.asarray(result.aspect_ratio, dtype=float)
+    area = np.asarray(result.area, dtype=float)
+    vol = np.asarray(result.volume, dtype=float)
+    t = np.asarray(result.t, dtype=float)
+    i_min = int(np.nanargmin(ar))
+    return dict(
+        sequence=result.sequence, final_kind=result.final_shape_kind, t_last=float(t[-1]),
+        final_ar=float(ar[-1]), final_pole_ratio=float(np.asarray(result.pole_ratio)[-1]),
+        min_ar=float(ar[i_min]), t_min_ar=float(t[i_min]), max_ar=float(np.nanmax(ar)),
+        max_dA=float(np.nanmax(np.abs(area / area[0] - 1.0))), max_dV=float(np.nanmax(np.abs(vol / vol[0] - 1.0))),
+        final_dA=float(area[-1] / area[0] - 1.0), final_dV=float(vol[-1] / vol[0] - 1.0),
+        status=int(result.status), message=result.message, cpu=cpu, wall=wall, steps=int(t.size - 1),
+        last_oblate_crossing=last_crossing_time(result, below=True),
+    )
+
+
+def _ar_at(result, time_):
+    return float(np.asarray(result.aspect_ratio)[_at(result, time_)])
+
+
+def check(name, result, preset):
+    """(ok, text) of the seed's statement for this case; ok is None where the seed gives no testable outcome."""
+    if result.status != 0:
+        return False, f"run stopped: {result.message}"
+    seq, kind = result.sequence, result.final_shape_kind
+    t_end = float(np.asarray(result.t)[-1])
+    if name == "dc-beta0.75":
+        ok = "O" not in seq and kind == "prolate"
+        return ok, f"never oblate: sequence {seq}, min AR {np.min(result.aspect_ratio):.4f}"
+    if name == "dc-beta2":
+        return seq == "POP" and kind == "prolate", f"POP ending prolate: sequence {seq}, final {kind}"
+    if name in ("up-half-tm", "bp-half-tm", "two-step-early"):
+        return kind == "oblate", f"final oblate: final {kind} (sequence {seq})"
+    if name == "up-tm":
+        i = _at(result, 10.5)
+        ar, pr = float(result.aspect_ratio[i]), float(result.pole_ratio[i])
+        return kind == "oblate", (f"final oblate: final {kind} (sequence {seq}); at t=10.5 AR {ar:.4f}, "
+                                  f"pole-to-pole/diameter {pr:.4f} (pole dimple depth {ar - pr:.3f} diameters)")
+    if name == "bp-tm":
+        ar11 = _ar_at(result, 11.0) if t_end >= 11.0 else float("nan")
+        return kind == "oblate" and ar11 < 1.0, f"oblate at t=11 (AR {ar11:.4f}) and final {kind} (sequence {seq})"
+    if name == "up-2tm":
+        ar21 = _ar_at(result, 21.0) if t_end >= 21.0 else float("nan")
+        return (seq == "POPO" and kind == "oblate" and ar21 > 1.0,
+                f"POPO, prolate at t=21 (AR {ar21:.4f}), final oblate: sequence {seq}, final {kind}")
+    if name == "two-step-late":
+        return kind == "prolate", f"final prolate: final {kind} (sequence {seq})"
+    if name == "sigma10-up-tm":
+        return seq == "P", f"prolate throughout: sequence {seq}, min AR {np.min(result.aspect_ratio):.4f}"
+    if name.startswith("dc-beta4.6"):
+        return None, f"run to t={t_end:g}: sequence {seq}, final {kind} (start comparison below)"
+    if name == "conservation-beta4.6":
+        d = conservation_rows(result, preset)
+        ok = all(a <= s for a, s in zip(d["dA"], SEED_CONSERVATION_N220["dA"])) and all(
+            v <= s for v, s in zip(d["dV"], SEED_CONSERVATION_N220["dV"]))
+        txt = ", ".join(f"t={tt:.4g}: {a:.4f}/{v:.4f}" for tt, a, v in zip(d["t"], d["dA"], d["dV"]))
+        return ok, f"|dA|/A / |dV|/V in % ({txt}) vs seed N=220: {SEED_CONSERVATION_N220}"
+    return None, ""
+
+
+def conservation_rows(result, preset):
+    t_m = preset.t_m
+    times = (t_m / 10, t_m / 2, t_m)
+    area = np.asarray(result.area, dtype=float)
+    vol = np.asarray(result.volume, dtype=float)
+    idx = [_at(result, tt) for tt in times]
+    return dict(t=list(times), dA=[100 * abs(area[i] / area[0] - 1) for i in idx],
+                dV=[100 * abs(vol[i] / vol[0] - 1) for i in idx])
+
+
+def converged(coarse: dict, fine: dict, tol: float):
+    same_outcome = coarse["sequence"] == fine["sequence"] and coarse["final_kind"] == fine["final_kind"]
+    dar = abs(coarse["final_ar"] - fine["final_ar"])
+    return same_outcome, dar, same_outcome and dar < tol
+
+
+def compare_ar(res_a, res_b):
+    """max over common times |AR_a - AR_b| (b interpolated onto a's times)."""
+    ta, tb = np.asarray(res_a.t, float), np.asarray(res_b.t, float)
+    hi = min(ta[-1], tb[-1])
+    m = ta <= hi + 1e-12
+    return float(np.max(np.abs(np.asarray(res_a.aspect_ratio)[m] - np.interp(ta[m], tb, np.asarray(res_b.aspect_ratio)))))
+
+
+# --------------------------------------------------------------------------
+# figures
+# --------------------------------------------------------------------------
+LABELS = {"dc-beta2": "DC", "up-half-tm": "UP($t_m/2$)", "bp-half-tm": "BP($t_m/2$, $t_m/2$)",
+          "up-tm": "UP($t_m$)", "bp-tm": "BP($t_m$, $t_m$)", "up-2tm": "UP($2t_m$)"}
+
+
+def _save(fig, path):
+    fig.savefig(path, dpi=150, bbox_inches="tight")
+    return os.path.basename(path)
+
+
+def figures(out, results, presets_, fine_results=None, resolution=""):
+    from . import plot
+
+    files = {}
+    for tag, res_set in (("", results), ("_fine", fine_results or {})):
+        beta2 = {f"{LABELS[k]} ({res_set[k].sequence})": res_set[k] for k in BETA2_PULSES if k in res_set}
+        if beta2:
+            pulses_ = {f"{LABELS[k]} ({res_set[k].sequence})": presets_[k].pulse for k in BETA2_PULSES if k in res_set}
+            res_txt = resolution if not tag else "fine resolution"
+            fig = plot.aspect_ratio_vs_time(beta2, pulses=pulses_,
+                                            title=rf"$\beta=2$, $\sigma_r=0.1$: aspect ratio vs time ({res_txt})")
+            files[f"arvst{tag}"] = _save(fig, os.path.join(out, f"arvst{tag}.png"))
+    for name, res in results.items():
+        p = presets_[name]
+        fig = plot.shape_montage(res, times=p.shape_times, pulse=p.pulse,
+                                 title=f"{name}: {p.pulse.describe()}, sequence {res.sequence}")
+        files[f"{name}_shapes"] = _save(fig, os.path.join(out, f"{name}_shapes.png"))
+    pair = [k for k in ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid") if k in results]
+    if len(pair) == 2:
+        fig = plot.aspect_ratio_vs_time({f"{k.split('-')[-1]} start ({results[k].sequence})": results[k] for k in pair},
+                                        pole_ratio=True,
+                                        title=r"DC $\beta=4.6$, $\chi=0.02$: stress-free vs spheroid start")
+        files["beta4.6_aspect_ratio"] = _save(fig, os.path.join(out, "beta4.6_aspect_ratio.png"))
+        for k in pair:
+            p = presets_[k]
+            times = [t for t in p.shape_times if t <= 10.0]
+            fig = plot.tmp_along_arclength(results[k], times, pulse=p.pulse, title=f"{k}: transmembrane potential")
+            files[f"{k}_tmp"] = _save(fig, os.path.join(out, f"{k}_tmp.png"))
+            fig = plot.stresses_along_arclength(results[k], times, pulse=p.pulse, title=f"{k}: Maxwell stresses")
+            files[f"{k}_stresses"] = _save(fig, os.path.join(out, f"{k}_stresses.png"))
+    return files
+
+
+# --------------------------------------------------------------------------
+# report
+# --------------------------------------------------------------------------
+def _f(x, fmt="{:.4f}"):
+    return "n/a" if x is None or (isinstance(x, float) and not math.isfinite(x)) else fmt.format(x)
+
+
+def _machine():
+    try:
+        load = os.getloadavg()
+    except OSError:
+        load = (float("nan"),) * 3
+    return (f"{platform.platform()}, {platform.processor() or platform.machine()}, {os.cpu_count()} CPUs, "
+            f"load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
+
+
+def write_report(out, rows, settings, files, extra_sections):
+    lines = [
+        "# jaxves validation against the seed paper",
+        "",
+        f"Generated {settings['date']} by `{settings['command']}`.",
+        f"Machine: {settings['machine']}.",
+        "",
+        f"Coarse runs: n = {settings['n']}, dt = {settings['dt']}, {settings['scheme']}; "
+        + (f"fine reruns: n = {settings['fine_n']}, dt = {settings['fine_dt']}. "
+           if settings.get("fine_n") else "no fine reruns. ")
+        + f"Compile (first call of each program, short warm-up run): coarse {settings['compile_cpu']:.1f} s CPU "
+          f"/ {settings['compile_wall']:.1f} s wall"
+        + (f", fine {settings['fine_compile_cpu']:.1f} s CPU / {settings['fine_compile_wall']:.1f} s wall."
+           if settings.get("fine_n") else "."),
+        "All presets share one compiled program per resolution (Physics with array leaves), so the CPU/wall "
+        "times below are run times without compile. Wall time is inflated by other jobs on the machine; CPU "
+        "time (time.process_time, all threads of this process) is the better cost measure.",
+        "",
+        "Columns: sequence = prolate/oblate phases from AR = (z_max - z_min)/(2 r_max) crossing 1 "
+        "(hysteresis 1e-3); final AR at the preset's t_end; max |dA/A|, |dV/V| over the whole run; "
+        "'fine' columns at the fine resolution; 'conv.' = same sequence and final kind and "
+        f"|final AR - fine final AR| < {settings['ar_tol']:g}; verdict PASS = the coarse run agrees with the seed, "
+        "FINDING = it does not (see Findings), '-' = no testable outcome in the seed.",
+        "",
+        "| case | expected (seed) | sequence | final shape | final AR | min AR | max \\|dA/A\\| | max \\|dV/V\\| "
+        "| CPU s | wall s | fine sequence | fine final AR | conv. | verdict |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        c, f = r["coarse"], r.get("fine")
+        conv = "n/a" if f is None else ("yes" if r["converged"] else
+                                        f"no ({'outcome' if not r['same_outcome'] else 'dAR'} {r['dar']:.3g})")
+        verdict = "-" if r["ok"] is None else ("PASS" if r["ok"] else "FINDING")
+        lines.append(
+            f"| {r['name']} | {r['expect']} | {c['sequence']} | {c['final_kind']} | {c['final_ar']:.4f} | "
+            f"{c['min_ar']:.4f} | {c['max_dA']:.2e} | {c['max_dV']:.2e} | {c['cpu']:.1f} | {c['wall']:.1f} | "
+            f"{f['sequence'] if f else 'n/a'} | {_f(f['final_ar']) if f else 'n/a'} | {conv} | {verdict} |")
+    lines += ["", "## Per-case checks", ""]
+    for r in rows:
+        lines.append(f"- **{r['name']}** ({r['description']}): coarse: {r['check']}"
+                     + (f"; fine: {r['fine_check']}" if r.get("fine_check") else "")
+                     + (f"; status: {r['coarse']['message']}" if r['coarse']['status'] else ""))
+    for title, body in extra_sections:
+        lines += ["", f"## {title}", "", *body]
+    lines += ["", "## Figures", ""]
+    for key, fname in files.items():
+        lines.append(f"- `{fname}`" + (f": {key}" if key != fname.removesuffix('.png') else ""))
+        if key in ("arvst", "arvst_fine", "beta4.6_aspect_ratio"):
+            lines.append(f"\n  ![{key}]({fname})\n")
+    with open(os.path.join(out, "report.md"), "w") as fh:
+        fh.write("\n".join(lines) + "\n")
+
+
+# --------------------------------------------------------------------------
+# driver
+# --------------------------------------------------------------------------
+def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt=0.025, out=DEFAULT_OUT,
+                   t_end=None, ar_tol=1e-2, make_figures=True, log=print, command=None):
+    """Run the presets in ``cases`` (default all), write report.md/summary.json/figures to ``out``.
+
+    t_end caps every preset's end time (for quick runs). fine_n = 0 (or None) skips the reruns.
+    Returns the list of per-case rows (dicts).
+    """
+    from . import presets
+    from ._checks import require_x64
+
+    require_x64()
+    cases = list(cases or presets.names())
+    os.makedirs(out, exist_ok=True)
+    settings = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=_machine(),
+                    command=command or "jaxves.validate.run_validation", n=n, dt=dt, scheme=scheme,
+                    fine_n=fine_n or None, fine_dt=fine_dt if fine_n else None, ar_tol=ar_tol, t_end_cap=t_end)
+    ps = {c: presets.get(c) for c in cases}
+    resolutions = [("coarse", n, dt)] + ([("fine", fine_n, fine_dt)] if fine_n else [])
+    results = {"coarse": {}, "fine": {}}
+    metric = {"coarse": {}, "fine": {}}
+    for level, nn, dd in resolutions:
+        for c in cases:  # initial shapes first (their solver has its own compile)
+            initial_shape(ps[c], nn)
+        cpu, wall = warm_up(nn, dd, scheme)
+        settings[("" if level == "coarse" else "fine_") + "compile_cpu"] = cpu
+        settings[("" if level == "coarse" else "fine_") + "compile_wall"] = wall
+        log(f"[{level}] n={nn} dt={dd}: compile/warm-up {cpu:.1f} s CPU, {wall:.1f} s wall")
+        for c in cases:
+            res, cpu, wall = run_case(ps[c], nn, dd, scheme, t_end=t_end)
+            results[level][c] = res
+            metric[level][c] = metrics(res, cpu, wall)
+            m = metric[level][c]
+            log(f"[{level}] {c:<22} {m['sequence']:<6} {m['final_kind']:<8} AR {m['final_ar']:.4f} "
+                f"min {m['min_ar']:.4f} dA {m['max_dA']:.1e} dV {m['max_dV']:.1e} cpu {cpu:.1f} s wall {wall:.1f} s"
+                + ("" if res.status == 0 else f"  [{res.message}]"))
+
+    rows = []
+    for c in cases:
+        p = ps[c]
+        ok, text = check(c, results["coarse"][c], p)
+        row = dict(name=c, description=p.description, expect=p.expect, ok=ok, check=text,
+                   coarse=metric["coarse"][c])
+        if c in results["fine"]:
+            fok, ftext = check(c, results["fine"][c], p)
+            same, dar, conv = converged(metric["coarse"][c], metric["fine"][c], ar_tol)
+            row.update(fine=metric["fine"][c], fine_ok=fok, fine_check=ftext, same_outcome=same, dar=dar,
+                       converged=conv, max_ar_diff=compare_ar(results["coarse"][c], results["fine"][c]))
+        rows.append(row)
+
+    extra = []
+    # conservation table
+    if "conservation-beta4.6" in cases:
+        body = ["Percent |A - A0|/A0 and |V - V0|/V0 at t = t_m/10, t_m/2, t_m (beta = 4.6, chi = 0.02, DC, "
+                "stress-free start).", "",
+                "| run | dA % (t_m/10, t_m/2, t_m) | dV % (t_m/10, t_m/2, t_m) |", "|---|---|---|",
+                f"| seed N=220, dt=1e-5 | {', '.join(map(str, SEED_CONSERVATION_N220['dA']))} | "
+                f"{', '.join(map(str, SEED_CONSERVATION_N220['dV']))} |"]
+        for level, nn, dd in resolutions:
+            if "conservation-beta4.6" in results[level]:
+                d = conservation_rows(results[level]["conservation-beta4.6"], ps["conservation-beta4.6"])
+                body.append(f"| jaxves n={nn}, dt={dd} | {', '.join(f'{x:.2g}' for x in d['dA'])} | "
+                            f"{', '.join(f'{x:.2g}' for x in d['dV'])} |")
+        extra.append(("Conservation table (seed Table I)", body))
+    # beta = 4.6 starts
+    pair = ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid")
+    if all(k in cases for k in pair):
+        body = ["Seed: the spheroid start and the stress-free start give visibly different shapes, TMP and "
+                "stresses. Differences (stress-free minus spheroid) on common times:", ""]
+        body += ["| resolution | max over t of \\|AR_sf - AR_sph\\| (at t) | AR at shape times sf / sph | "
+                 "max \\|TMP_pole diff\\| |", "|---|---|---|---|"]
+        for level, nn, dd in resolutions:
+            if not all(k in results[level] for k in pair):
+                continue
+            a, b = results[level][pair[0]], results[level][pair[1]]
+            ta = np.asarray(a.t, float)
+            arb = np.interp(ta, np.asarray(b.t, float), np.asarray(b.aspect_ratio, float))
+            diff = np.abs(np.asarray(a.aspect_ratio, float) - arb)
+            i = int(np.argmax(diff))
+            tmpd = np.max(np.abs(np.asarray(a.tmp_pole, float)
+                                 - np.interp(ta, np.asarray(b.t, float), np.asarray(b.tmp_pole, float))))
+            at = "; ".join(f"t={t:g}: {_ar_at(a, t):.3f}/{_ar_at(b, t):.3f}" for t in ps[pair[0]].shape_times
+                           if t <= ta[-1])
+            body.append(f"| n={nn}, dt={dd} | {diff[i]:.3f} (t={ta[i]:.2f}) | {at} | {tmpd:.3f} |")
+            for r in rows:
+                if r["name"] in pair and level == "coarse":
+                    r["ok"] = bool(diff[i] > 0.02)
+                    r["check"] += f"; max |AR_sf - AR_sph| = {diff[i]:.3f} at t = {ta[i]:.2f} (visible if > 0.02)"
+        extra.append(("DC beta = 4.6: stress-free versus spheroid start", body))
+    # bp-half-tm reaches oblate sooner than up-tm
+    if "bp-half-tm" in cases and "up-tm" in cases:
+        body = []
+        for level, nn, dd in resolutions:
+            if "bp-half-tm" in metric[level] and "up-tm" in metric[level]:
+                tb, tu = (metric[level][k]["last_oblate_crossing"] for k in ("bp-half-tm", "up-tm"))
+                body.append(f"- n={nn}, dt={dd}: last crossing to oblate at t = {tb:.2f} for BP(t_m/2, t_m/2) "
+                            f"and t = {tu:.2f} for UP(t_m): {'sooner' if tb < tu else 'NOT sooner'}.")
+        extra.append(("'Final oblate, reached sooner than UP(t_m)' (bp-half-tm)", body))
+    # findings
+    body = []
+    for r in rows:
+        if r["ok"] is False:
+            txt = f"- **{r['name']}**: seed: {r['expect']}. Coarse: {r['check']}."
+            if "fine" in r:
+                txt += (f" Fine (n={fine_n}, dt={fine_dt}): {r['fine_check']} -> "
+                        + ("the disagreement persists under refinement (outcome converged)."
+                           if r["fine_ok"] is False and r["same_outcome"] else
+                           "the fine run agrees with the seed: a resolution effect of the coarse setting."
+                           if r["fine_ok"] else "outcome not converged."))
+            body.append(txt)
+        if r.get("converged") is False:
+            body.append(f"- **{r['name']}** not converged between resolutions: sequence {r['coarse']['sequence']} "
+                        f"vs {r['fine']['sequence']}, final AR {r['coarse']['final_ar']:.4f} vs "
+                        f"{r['fine']['final_ar']:.4f} (max |AR diff| over time {r['max_ar_diff']:.3g}).")
+        if r["coarse"]["status"]:
+            body.append(f"- **{r['name']}** stopped: {r['coarse']['message']}")
+    extra.insert(0, ("Findings", body or ["None: every testable seed outcome is reproduced, and converged."]))
+    extra.append(("Max |AR(t) - AR_fine(t)| over the run", [
+        "| case | max over t |", "|---|---|",
+        *[f"| {r['name']} | {r['max_ar_diff']:.3g} |" for r in rows if "max_ar_diff" in r]]))
+
+    files = {}
+    if make_figures:
+        files = figures(out, results["coarse"], ps, results["fine"] or None,
+                        resolution=f"n={n}, dt={dt}")
+    write_report(out, rows, settings, files, extra)
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(dict(settings=settings, rows=rows), fh, indent=1, default=float)
+    log(f"wrote {os.path.join(out, 'report.md')}")
+    return rows
+
+
+def main(argv=None):
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    from . import presets
+
+    ap = argparse.ArgumentParser(prog="python -m jaxves.validate", description=__doc__.split("\n\n")[0])
+    ap.add_argument("--n", type=int, default=32)
+    ap.add_argument("--dt", type=float, default=0.05)
+    ap.add_argument("--scheme", default="sbdf2", choices=("sbdf1", "sbdf2"))
+    ap.add_argument("--fine-n", type=int, default=64, help="0 skips the fine reruns")
+    ap.add_argument("--fine-dt", type=float, default=0.025)
+    ap.add_argument("--out", default=DEFAULT_OUT)
+    ap.add_argument("--cases", nargs="*", default=None, help=f"preset names (default all: {' '.join(presets.names())})")
+    ap.add_argument("--t-end", type=float, default=None, help="cap every preset's end time (quick runs)")
+    ap.add_argument("--ar-tol", type=float, default=1e-2)
+    ap.add_argument("--no-figures", action="store_true")
+    args = ap.parse_args(argv)
+    for c in args.cases or ():
+        presets.get(c)  # readable error for unknown names
+    rows = run_validation(args.cases, args.n, args.dt, args.scheme, args.fine_n, args.fine_dt, args.out,
+                          args.t_end, args.ar_tol, not args.no_figures,
+                          log=lambda s: print(s, flush=True),
+                          command="python -m jaxves.validate " + " ".join(sys.argv[1:] if argv is None else argv))
+    return 0 if all(r["ok"] is not False for r in rows) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())

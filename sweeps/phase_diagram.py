@@ -1,0 +1,253 @@
+"""Phase diagrams: transition sequence and final shape over field strength and pulse width.
+
+For unipolar UP(w) and bipolar BP(w, w) pulses at the seed's parameters
+(nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, stress-free prolate start,
+t_end = 44), maps over beta and w / t_m (t_m = 10.5):
+
+* sweeps/results/phase_up.nc, phase_bp.nc: the sweep files (jaxves.sweep;
+  ``jaxves.sweep.as_grid`` gives (beta, width) arrays);
+* sweeps/results/phase_up.png, phase_bp.png: categorical maps of the sequence
+  of the total-height aspect ratio and of the final shape (failed members black);
+* a validation of the resolution: ~12 points per pulse type, half of them on
+  the boundaries of the map, the others spread over it, rerun at a finer
+  resolution (default n = 32, dt = 0.05; optionally at further candidate
+  resolutions), saved as phase_<type>_check_n<N>_dt<DT>.nc;
+* sweeps/results/phase_summary.md and phase_summary.json: counts, timings and
+  the agreement table.
+
+    python sweeps/phase_diagram.py                         # defaults: 24 x 24 per pulse, n = 16, dt = 0.1
+    python sweeps/phase_diagram.py --nbeta 8 --nwidth 8 --tag _pilot --candidates 16:0.2 24:0.1
+
+Resumable: rerunning the same command continues the sweep files.
+"""
+from __future__ import annotations
+
+import jax
+
+jax.config.update("jax_enable_x64", True)
+
+import argparse  # noqa: E402
+import datetime  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import platform  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+import jaxves  # noqa: E402
+from jaxves import pulses, sweep  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+PULSES = {
+    "up": ("UP(w)", pulses.unipolar),
+    "bp": ("BP(w, w)", lambda width: pulses.bipolar(width, width)),
+}
+
+
+def parse_resolution(text: str):
+    n, dt = text.split(":")
+    return int(n), float(dt)
+
+
+def categories(ds):
+    seq = np.asarray(ds["sequence"].values, dtype=object)
+    kind = np.asarray(ds["final_kind"].values, dtype=object)
+    failed = np.asarray(ds["status"].values) != 0
+    return np.where(failed, "failed", seq + "/" + kind)
+
+
+def pick_check_points(ds, k: int):
+    """Member indices: ceil(k/2) on category boundaries, the rest spread over the map (no w = 0 column).
+
+    Farthest-point sampling in the normalised (beta, width) index plane, so the
+    points cover the whole diagram. Returns (members, on_boundary flags).
+    """
+    shape = tuple(json.loads(ds.attrs["grid_shape"]))  # (beta, width): the grid's order
+    cat = categories(ds).reshape(shape)
+    width_ax = np.asarray(ds.attrs["grid_width"], dtype=float).reshape(-1)
+    boundary = np.zeros(shape, bool)
+    boundary[1:, :] |= cat[1:, :] != cat[:-1, :]
+    boundary[:-1, :] |= cat[:-1, :] != cat[1:, :]
+    boundary[:, 1:] |= cat[:, 1:] != cat[:, :-1]
+    boundary[:, :-1] |= cat[:, :-1] != cat[:, 1:]
+    bi, wi = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
+    valid = width_ax[wi] > 0
+    coords = np.stack([bi / max(shape[0] - 1, 1), wi / max(shape[1] - 1, 1)], axis=-1)
+
+    def farthest(mask, count, chosen):
+        cand = np.argwhere(mask)
+        picked = []
+        for _ in range(min(count, len(cand))):
+            xy = coords[cand[:, 0], cand[:, 1]]
+            ref = [coords[c] for c in chosen + picked]
+            if ref:
+                d = np.min(np.linalg.norm(xy[:, None, :] - np.asarray(ref)[None], axis=-1), axis=1)
+            else:
+                d = -np.linalg.norm(xy - 0.5, axis=-1)  # start next to the centre
+            picked.append(tuple(int(x) for x in cand[int(np.argmax(d))]))
+        return picked
+
+    on_boundary = farthest(boundary & valid, (k + 1) // 2, [])
+    interior = farthest(~boundary & valid, k - len(on_boundary), on_boundary)
+    points = on_boundary + interior
+    return [int(np.ravel_multi_index(p, shape)) for p in points], [bool(boundary[p]) for p in points]
+
+
+def figure(ds, label, t_m, path):
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, 2, figsize=(12.5, 4.8), constrained_layout=True)
+    n, dt = ds.attrs["numerics_n"], ds.attrs["numerics_dt"]
+    for ax, var, what in zip(axes, ("sequence", "final_kind"), ("transition sequence", "final shape (t = 44)")):
+        sweep.phase_map_figure(ds, var, x="width", y="beta", x_scale=t_m, x_label="pulse width w / t_m",
+                               y_label="field strength beta", title=f"{label}: {what}", ax=ax)
+    fig.suptitle(f"nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, stress-free prolate start; n = {n}, dt = {dt}",
+                 fontsize=9)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--pulses", nargs="+", choices=tuple(PULSES), default=list(PULSES))
+    p.add_argument("--nbeta", type=int, default=24)
+    p.add_argument("--nwidth", type=int, default=24)
+    p.add_argument("--beta-range", nargs=2, type=float, default=(0.5, 4.0))
+    p.add_argument("--width-range-tm", nargs=2, type=float, default=(0.0, 3.0), help="width range in units of t_m")
+    p.add_argument("--n", type=int, default=16)
+    p.add_argument("--dt", type=float, default=0.1)
+    p.add_argument("--t-end", type=float, default=44.0)
+    p.add_argument("--check", type=parse_resolution, default=(32, 0.05), help="reference resolution N:DT")
+    p.add_argument("--candidates", type=parse_resolution, nargs="*", default=[],
+                   help="further resolutions N:DT evaluated on the check points")
+    p.add_argument("--check-points", type=int, default=12)
+    p.add_argument("--no-check", action="store_true")
+    p.add_argument("--chunk-size", type=int, default=None)
+    p.add_argument("--out-dir", default=os.path.join(HERE, "results"))
+    p.add_argument("--tag", default="", help="suffix of the output names (e.g. _pilot)")
+    args = p.parse_args(argv)
+
+    os.makedirs(args.out_dir, exist_ok=True)
+    physics = jaxves.Physics(nu=0.9, chi=0.01, beta=1.0, sigma_r=0.1, lam=1.0)
+    t_m = float(physics.t_m)
+    grid = {"beta": np.linspace(*args.beta_range, args.nbeta),
+            "width": np.linspace(args.width_range_tm[0] * t_m, args.width_range_tm[1] * t_m, args.nwidth)}
+    numerics = jaxves.Numerics(n=args.n, dt=args.dt)
+    started = time.time()
+    summary = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.node(),
+                   cpu_count=os.cpu_count(), command="python sweeps/phase_diagram.py " + " ".join(sys.argv[1:] if argv is None else argv),
+                   physics=dict(nu=0.9, chi=0.01, sigma_r=0.1, lam=1.0, t_m=t_m), t_end=args.t_end,
+                   resolution=dict(n=args.n, dt=args.dt), grid=dict(nbeta=args.nbeta, nwidth=args.nwidth,
+                                                                    beta=list(args.beta_range),
+                                                                    width_over_tm=list(args.width_range_tm)),
+                   pulses={})
+    for key in args.pulses:
+        label, make_pulse = PULSES[key]
+        out = os.path.join(args.out_dir, f"phase_{key}{args.tag}.nc")
+        t0 = time.time()
+        ds = sweep.run_sweep(physics, make_pulse, grid, args.t_end, numerics, out, chunk_size=args.chunk_size,
+                             progress=True, attrs={"pulse_type": key, "pulse_label": label})
+        t_map = time.time() - t0
+        png = os.path.join(args.out_dir, f"phase_{key}{args.tag}.png")
+        figure(ds, label, t_m, png)
+        seqs, counts = np.unique(categories(ds).astype(str), return_counts=True)
+        entry = dict(label=label, file=os.path.relpath(out, HERE), figure=os.path.relpath(png, HERE),
+                     members=int(ds.sizes["member"]), seconds=round(t_map, 1),
+                     failed=int(np.sum(ds["status"].values != 0)),
+                     categories={s: int(c) for s, c in zip(seqs, counts)},
+                     max_area_drift=float(np.nanmax(ds["area_drift"].values)),
+                     max_volume_drift=float(np.nanmax(ds["volume_drift"].values)))
+        print(f"{label}: {entry['members']} members in {t_map:.0f} s; {entry['categories']}", flush=True)
+        if not args.no_check:
+            members, on_boundary = pick_check_points(ds, args.check_points)
+            points = {"beta": ds["beta"].values[members], "width": ds["width"].values[members]}
+            checks = {}
+            for (n, dt) in [tuple(args.check)] + [tuple(c) for c in args.candidates]:
+                t1 = time.time()
+                path = os.path.join(args.out_dir, f"phase_{key}{args.tag}_check_n{n}_dt{dt:g}.nc")
+                other = sweep.run_sweep(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt), path,
+                                        product=False, chunk_size=len(members), progress=True)
+                checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(time.time() - t1, 1))
+            ref_name = f"n={args.check[0]}, dt={args.check[1]:g}"
+            ref = checks[ref_name]["ds"]
+            rows = []
+            for j, i in enumerate(members):
+                row = dict(beta=float(ds["beta"][i]), width=float(ds["width"][i]),
+                           width_over_tm=float(ds["width"][i]) / t_m, boundary=on_boundary[j],
+                           sequence=str(ds["sequence"][i].values), final_kind=str(ds["final_kind"][i].values),
+                           status=int(ds["status"][i]), min_aspect_ratio=float(ds["min_aspect_ratio"][i]),
+                           final_aspect_ratio=float(ds["final_aspect_ratio"][i]))
+                for name, c in checks.items():
+                    o = c["ds"]
+                    row[name] = dict(sequence=str(o["sequence"][j].values), final_kind=str(o["final_kind"][j].values),
+                                     status=int(o["status"][j]), min_aspect_ratio=float(o["min_aspect_ratio"][j]),
+                                     final_aspect_ratio=float(o["final_aspect_ratio"][j]))
+                rows.append(row)
+
+            def agreement(get):
+                same = [get(r) == (r[ref_name]["sequence"], r[ref_name]["final_kind"], r[ref_name]["status"])
+                        for r in rows]
+                return int(sum(same))
+
+            agree = {f"n={args.n}, dt={args.dt:g} (map)": agreement(lambda r: (r["sequence"], r["final_kind"], r["status"]))}
+            for name in checks:
+                if name != ref_name:
+                    agree[name] = agreement(lambda r, name=name: (r[name]["sequence"], r[name]["final_kind"],
+                                                                  r[name]["status"]))
+            entry["check"] = dict(reference=ref_name, points=rows, agreement=agree, n_points=len(rows),
+                                  seconds={k: c["seconds"] for k, c in checks.items()})
+            print(f"{label}: agreement with {ref_name} on {len(rows)} points: {agree}", flush=True)
+        summary["pulses"][key] = entry
+    summary["total_seconds"] = round(time.time() - started, 1)
+    with open(os.path.join(args.out_dir, f"phase_summary{args.tag}.json"), "w") as f:
+        json.dump(summary, f, indent=1)
+    with open(os.path.join(args.out_dir, f"phase_summary{args.tag}.md"), "w") as f:
+        f.write(markdown(summary))
+    print(f"total {summary['total_seconds']:.0f} s", flush=True)
+    return 0
+
+
+def markdown(s) -> str:
+    lines = [f"# Phase diagrams of UP and BP pulses ({s['date']})", "",
+             f"Command: `{s['command']}` on {s['machine']} ({s['cpu_count']} cores, shared), "
+             f"total wall time {s['total_seconds']:.0f} s.", "",
+             f"Physics: nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, t_m = {s['physics']['t_m']}, stress-free "
+             f"prolate start, t_end = {s['t_end']}. Grid: {s['grid']['nbeta']} beta in {s['grid']['beta']} x "
+             f"{s['grid']['nwidth']} widths w / t_m in {s['grid']['width_over_tm']}. Resolution of the maps: "
+             f"n = {s['resolution']['n']}, dt = {s['resolution']['dt']}.", "",
+             "Categories are `sequence/final shape` (sequence of the total-height aspect ratio crossing 1, "
+             "hysteresis 1e-3; final shape at t_end); `failed` = integrator status != 0.", ""]
+    for key, e in s["pulses"].items():
+        lines += [f"## {e['label']}", "",
+                  f"{e['members']} members in {e['seconds']:.0f} s, {e['failed']} failed; max area drift "
+                  f"{e['max_area_drift']:.2e}, max volume drift {e['max_volume_drift']:.2e}. Files: `{e['file']}`, "
+                  f"`{e['figure']}`.", "", "| category | members |", "|---|---|"]
+        lines += [f"| {c} | {k} |" for c, k in e["categories"].items()]
+        if "check" in e:
+            c = e["check"]
+            lines += ["", f"Validation on {c['n_points']} points (B = on a boundary of the map) against "
+                          f"{c['reference']} (seconds: {c['seconds']}). Agreement of sequence, final shape and status:"
+                          f" " + ", ".join(f"{k}: {v}/{c['n_points']}" for k, v in c["agreement"].items()), ""]
+            names = [k for k in c["points"][0] if k.startswith("n=")]
+            head = "| beta | w / t_m | B | map: seq / shape (min AR) | " + " | ".join(names) + " |"
+            lines += [head, "|" + "---|" * (4 + len(names))]
+            for r in c["points"]:
+                cells = [f"{r['beta']:.3f}", f"{r['width_over_tm']:.3f}", "B" if r["boundary"] else "",
+                         f"{r['sequence']} / {r['final_kind']} ({r['min_aspect_ratio']:.3f})"]
+                for n in names:
+                    o = r[n]
+                    flag = "" if (o["sequence"], o["final_kind"], o["status"]) == (r["sequence"], r["final_kind"], r["status"]) else " **differs**"
+                    cells.append(f"{o['sequence']} / {o['final_kind']} ({o['min_aspect_ratio']:.3f}){flag}"
+                                 + ("" if o["status"] == 0 else f" status {o['status']}"))
+                lines.append("| " + " | ".join(cells) + " |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

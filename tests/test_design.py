@@ -1,0 +1,256 @@
+"""jaxves.design: derivatives against central finite differences, bounded fits,
+root finding, and the pulse-design notebook (smoke run by default, full run slow).
+
+The simulation tests share one small experiment (n=16, t_end=4, dt=0.1) and one
+compiled Jacobian of several objectives w.r.t. a switch time, a pulse amplitude,
+beta and chi.
+"""
+import math
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxves
+from jaxves import design, pulses, units
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+NOTEBOOK = ROOT / "notebooks" / "pulse_design.py"
+
+T_END = 4.0
+PARAMS = {"t1": 1.3, "level": 0.8, "beta": 2.0, "chi": 0.01}
+SETUP = units.seed_typical(sigma_e=1e-4)
+NAMES = ("final_aspect_ratio", "peak_tmp", "tmp_integral", "field_energy", "mode_distance", "peak_volts")
+
+
+def _build(p):
+    physics = jaxves.Physics(nu=0.9, chi=p["chi"], beta=p["beta"], sigma_r=0.1)
+    # +1 until t1, -level until 2.5, then off: a switch time and an amplitude
+    pulse = pulses.Pulse(jnp.stack([p["t1"], jnp.asarray(2.5)]), jnp.stack([jnp.asarray(1.0), -p["level"], jnp.asarray(0.0)]))
+    return physics, pulse
+
+
+@pytest.fixture(scope="module")
+def exp():
+    physics, pulse = _build({k: jnp.asarray(v) for k, v in PARAMS.items()})
+    return design.experiment(physics, pulse, T_END, jaxves.Numerics(n=16, dt=0.1))
+
+
+@pytest.fixture(scope="module")
+def target_modes(exp):
+    return design.legendre_target(jaxves.spheroid(1.5, n=16), lmax=6)
+
+
+@pytest.fixture(scope="module")
+def objectives(exp, target_modes):
+    def f(p):
+        physics, pulse = _build(p)
+        out = exp.run(physics, pulse)
+        return jnp.stack([
+            design.final_aspect_ratio(out),
+            design.peak_tmp(out, temperature=0.02),
+            design.tmp_integral(out, power=2),
+            design.field_energy(out),
+            design.mode_distance(out, target_modes),
+            design.peak_tmp_volts(out, SETUP, temperature=0.02),
+        ])
+
+    return f
+
+
+def _p(**changes):
+    p = dict(PARAMS, **changes)
+    return {k: jnp.asarray(v, dtype=jnp.float64) for k, v in p.items()}
+
+
+@pytest.fixture(scope="module")
+def fd_jacobian(objectives):
+    """Central differences, h = 1e-4 relative (truncation ~1e-9, round-off ~1e-11)."""
+    f = jax.jit(objectives)
+    jac = {}
+    for k, v in PARAMS.items():
+        h = 1e-4 * abs(v)
+        jac[k] = (np.asarray(f(_p(**{k: v + h}))) - np.asarray(f(_p(**{k: v - h})))) / (2 * h)
+    return np.asarray(f(_p())), jac
+
+
+@pytest.fixture(scope="module")
+def forward_jacobian(objectives):
+    return jax.jit(jax.jacfwd(objectives))(_p())
+
+
+def _compare(ad, fd, rtol=1e-5):
+    ad, fd = np.asarray(ad), np.asarray(fd)
+    rel = np.abs(ad - fd) / np.maximum(np.abs(fd), 1e-6)
+    return rel, bool(np.all(rel < rtol))
+
+
+def test_objectives_are_sensible(fd_jacobian, exp):
+    values, _ = fd_jacobian
+    ar, peak, integral, energy, dist, volts = values
+    assert 0.5 < ar < 1.95  # on its way from the stress-free prolate shape (1.94) towards oblate
+    assert 0.2 < peak < 1.6
+    # energy = beta (t1 * 1 + (2.5 - t1) * level^2), exact for piecewise-constant steps
+    expected = PARAMS["beta"] * (PARAMS["t1"] + (2.5 - PARAMS["t1"]) * PARAMS["level"] ** 2)
+    assert energy == pytest.approx(expected, rel=1e-12)
+    assert integral > 0 and dist > 0
+    assert volts == pytest.approx(peak * SETUP.a * SETUP.field_for_beta(PARAMS["beta"]), rel=1e-12)
+
+
+def test_forward_mode_matches_central_differences(forward_jacobian, fd_jacobian):
+    _, fd = fd_jacobian
+    worst = {}
+    for k in PARAMS:
+        rel, ok = _compare(forward_jacobian[k], fd[k])
+        worst[k] = float(rel.max())
+        assert ok, f"d/d{k}: relative errors {dict(zip(NAMES, rel))}"
+    print("max relative error vs FD per parameter:", worst)
+
+
+def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jacobian, fd_jacobian):
+    """Reverse mode (checkpointed frames) of a scalar combination equals forward mode and FD."""
+    _, fd = fd_jacobian
+    weights = jnp.asarray([1.0, 0.5, 0.1, 0.01, 1.0, 0.0])
+
+    def scalar(p):
+        physics, pulse = _build(p)
+        out = exp.run(physics, pulse)
+        return (weights[0] * design.final_aspect_ratio(out) + weights[1] * design.peak_tmp(out, temperature=0.02)
+                + weights[2] * design.tmp_integral(out) + weights[3] * design.field_energy(out)
+                + weights[4] * design.mode_distance(out, target_modes))
+
+    assert exp.checkpoint and exp.steps_per_frame > 1
+    (value, grad) = design.value_and_grad(scalar, mode="reverse")(_p())
+    for k in PARAMS:
+        fwd = float(jnp.dot(weights, forward_jacobian[k]))
+        fdk = float(np.dot(np.asarray(weights), fd[k]))
+        assert float(grad[k]) == pytest.approx(fwd, rel=1e-9, abs=1e-12)
+        assert float(grad[k]) == pytest.approx(fdk, rel=1e-5)
+
+
+def test_experiment_validation(exp):
+    assert exp.n_steps == (13, 12, 15)
+    assert exp.total_steps == 40
+    assert exp.steps_per_frame == 6
+    with pytest.raises(ValueError, match="segments"):
+        exp.run(jaxves.Physics(), pulses.unipolar(1.0))
+    with pytest.raises(ValueError, match="t_end"):
+        design.experiment(jaxves.Physics(), pulses.unipolar(1.0), -1.0, shape=exp.shape)
+    wide = design.experiment(jaxves.Physics(), pulses.unipolar(1.0), 4.0, jaxves.Numerics(n=16, dt=0.1),
+                             shape=exp.shape, cover=[pulses.unipolar(3.0)])
+    assert wide.n_steps == (30, 30)  # max of (10, 30) and (30, 10)
+    assert float(jnp.max(wide.step_sizes(pulses.unipolar(3.0)))) <= 0.1 + 1e-12
+
+
+# ----------------------------------------------------------------------------
+# fit and root finding on closed forms (no simulation)
+# ----------------------------------------------------------------------------
+def _quadratic(p):
+    # minimum at (3, -2), outside the box for x
+    return (p["x"] - 3.0) ** 2 + 2.0 * (p["y"] + 2.0) ** 2
+
+
+@pytest.mark.parametrize("parametrization", ["transform", "project"])
+def test_fit_respects_bounds(parametrization):
+    bounds = {"x": (0.0, 1.0), "y": (-1.0, None)}
+    res = design.fit(_quadratic, {"x": 0.5, "y": 0.5}, bounds, steps=300, learning_rate=0.1,
+                     parametrization=parametrization)
+    xs, ys = res.history["params"]["x"], res.history["params"]["y"]
+    assert np.all((xs >= 0.0) & (xs <= 1.0)) and np.all(ys >= -1.0)
+    assert float(res.params["x"]) == pytest.approx(1.0, abs=2e-2)
+    assert float(res.params["y"]) == pytest.approx(-1.0, abs=2e-2)
+    assert res.history["value"].shape == (res.n_evals,)
+    assert res.value == pytest.approx(float(np.min(res.history["value"])))
+
+
+@pytest.mark.parametrize("method", ["augmented_lagrangian", "penalty"])
+def test_fit_inequality_constraint(method):
+    # minimise (x-2)^2 + (y-2)^2 subject to x + y <= 1: solution (0.5, 0.5), multiplier 3
+    def f(p):
+        return (p["x"] - 2.0) ** 2 + (p["y"] - 2.0) ** 2, {"s": p["x"] + p["y"]}
+
+    res = design.fit(f, {"x": 0.0, "y": 0.0}, {"x": (-5, 5), "y": (-5, 5)}, has_aux=True, steps=200,
+                     learning_rate=0.1, constraint=lambda p, aux: aux["s"] - 1.0, method=method,
+                     penalty=10.0, update_every=20, constraint_tol=2e-3)
+    assert float(res.aux["s"]) <= 1.0 + 2e-3
+    assert float(res.params["x"]) == pytest.approx(0.5, abs=3e-2)
+    assert float(res.params["y"]) == pytest.approx(0.5, abs=3e-2)
+    if method == "augmented_lagrangian":
+        # the multiplier converges to the KKT value and the last iterate to the solution
+        assert float(res.history["multiplier"][-1, 0]) == pytest.approx(3.0, rel=0.02)
+        assert float(res.last_params["x"]) == pytest.approx(0.5, abs=2e-3)
+
+
+def test_bound_transforms_round_trip():
+    b = {"a": (1.0, 3.0), "b": (0.0, None), "c": (None, 2.0)}
+    x = {"a": jnp.asarray(2.5), "b": jnp.asarray(0.3), "c": jnp.asarray(-4.0), "d": jnp.asarray(7.0)}
+    back = design.from_unbounded(design.to_unbounded(x, b), b)
+    for k in x:
+        assert float(back[k]) == pytest.approx(float(x[k]), rel=1e-12)
+    with pytest.raises(ValueError, match="strictly inside"):
+        design.to_unbounded({"a": 3.0}, {"a": (1.0, 3.0)})
+    with pytest.raises(ValueError, match="unknown"):
+        design.fit(_quadratic, {"x": 0.5, "y": 0.0}, {"z": (0, 1)})
+
+
+@pytest.mark.parametrize("mode", ["forward", "reverse", None])
+def test_find_root_on_a_steep_sigmoid(mode):
+    # a sharp switch like the oblate/prolate flip: f = 0.5 + 1.4 tanh((x - 1.234) / 0.05)
+    root = 1.234 + 0.05 * math.atanh(0.5 / 1.4)
+
+    def f(x):
+        return 0.5 + 1.4 * jnp.tanh((x - 1.234) / 0.05)
+
+    res = design.find_root(f, 0.0, 3.0, target=1.0, xtol=1e-10, ftol=1e-12, mode=mode, max_iter=60)
+    assert res.converged
+    assert res.x == pytest.approx(root, abs=1e-8)
+    assert res.bracket[0] <= res.x <= res.bracket[1]
+    if mode is not None:
+        assert res.slope == pytest.approx(1.4 / 0.05 * (1 - (0.5 / 1.4) ** 2), rel=1e-6)
+        assert res.iterations < 20
+    with pytest.raises(ValueError, match="bracket"):
+        design.find_root(f, 2.0, 3.0, target=1.0, mode=mode)
+
+
+# ----------------------------------------------------------------------------
+# the notebook
+# ----------------------------------------------------------------------------
+def _execute_notebook(tmp_path, smoke: bool, timeout: int):
+    jupytext = pytest.importorskip("jupytext")
+    nbformat = pytest.importorskip("nbformat")
+    nbclient = pytest.importorskip("nbclient")
+    nb = jupytext.read(NOTEBOOK)
+    env_backup = dict(os.environ)
+    os.environ["JAXVES_NOTEBOOK_SMOKE"] = "1" if smoke else "0"
+    os.environ["JAXVES_FIGURES"] = str(tmp_path / "figures") if smoke else str(ROOT / "notebooks" / "figures")
+    try:
+        client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3",
+                                         resources={"metadata": {"path": str(NOTEBOOK.parent)}})
+        client.execute()
+    finally:
+        os.environ.clear()
+        os.environ.update(env_backup)
+    nbformat.validate(nb)
+    text = "\n".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
+                     if o.get("output_type") == "stream")
+    return nb, text
+
+
+def test_notebook_smoke(tmp_path):
+    """The notebook top to bottom with tiny settings (JAXVES_NOTEBOOK_SMOKE=1)."""
+    nb, text = _execute_notebook(tmp_path, smoke=True, timeout=900)
+    assert "CHECK" in text
+    assert list((tmp_path / "figures").glob("*.png"))
+
+
+@pytest.mark.slow
+def test_notebook_full(tmp_path):
+    """The full notebook (a few minutes); writes notebooks/figures/ and asserts its checks."""
+    nb, text = _execute_notebook(tmp_path, smoke=False, timeout=3600)
+    assert "CHECK FAILED" not in text
+    assert text.count("CHECK passed") >= 3

@@ -1,0 +1,97 @@
+"""Dynamics: relaxation, conservation, convergence orders, failure handling (small n)."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxves
+from jaxves import geometry, integrate, pulses
+from jaxves.shapes import stress_free_shape
+
+
+@pytest.fixture(scope="module")
+def start16():
+    return geometry.with_resolution(stress_free_shape(0.9, "prolate", n=32), 16)
+
+
+def test_relaxation_lowers_energy_to_the_stress_free_minimum():
+    """Without field a spheroid relaxes: E_b decreases monotonically to the minimum at its reduced volume."""
+    s = geometry.spheroid(1.9621767448508876, 32)  # reduced volume 0.9
+    phys = jaxves.Physics(nu=0.9, chi=1.0, beta=0.0, sigma_r=0.1)
+    res = jaxves.simulate(s, phys, pulses.dc(), 4.0, jaxves.Numerics(n=32, dt=0.025), save_every=1.0)
+    e = np.asarray(res.energy)
+    assert np.all(np.diff(e) <= 1e-12)
+    nu_end = float(geometry.reduced_volume(res.shape_at(-1)))
+    e_min = float(stress_free_shape(nu_end, "prolate", n=32).bending_energy())
+    # the spheroid starts 0.028 above the minimum; after 4 bending times it reaches it to within the
+    # n = 32 quadrature error of the energy (Gauss-Bonnet is off by 3e-5 at n = 32 for an aspect-2 spheroid)
+    assert e[0] - e_min > 0.02
+    assert abs(e[-1] - e_min) < 5e-5
+    assert abs(float(res.area[-1] / res.area[0]) - 1) < 2e-4  # the fast initial transient is not resolved by dt
+
+
+def test_dc_beta2_short_run_conserves_and_deforms_oblate():
+    """n = 32 resolves the oblate shape (AR ~ 0.5) of this case; n = 16 drifts by 3e-4 in volume."""
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
+    start = stress_free_shape(0.9, "prolate", n=32)
+    res = jaxves.simulate(start, phys, pulses.dc(), 4.0, jaxves.Numerics(n=32, dt=0.05), save_every=0.5)
+    assert res.ok and res.sequence == "PO"  # the seed's DC beta=2 case: prolate -> oblate by t ~ 2.5
+    assert float(res.aspect_ratio[-1]) < 0.8
+    assert np.max(np.abs(np.asarray(res.area) / float(res.area[0]) - 1)) < 5e-5
+    assert np.max(np.abs(np.asarray(res.volume) / float(res.volume[0]) - 1)) < 5e-5
+    # TMP at the north pole charges toward Schwan's 1.5 (1 - exp(-t/t_m)) scale, positive at the north pole
+    assert 0 < float(res.tmp_pole[-1]) < 1.5
+
+
+def test_simulate_and_pure_trajectory_agree(start16):
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
+    num = jaxves.Numerics(n=16, dt=0.05)
+    pulse = pulses.unipolar(1.0)
+    res = jaxves.simulate(start16, phys, pulse, 2.0, num, save_every=0.5)
+    state, (scalars, frames) = jax.jit(
+        lambda p: integrate.trajectory(start16, p, pulse, 2.0, pulse.steps(2.0, 0.05), num, steps_per_frame=10))(phys)
+    np.testing.assert_allclose(state.r, res.shapes[-1, 0], atol=1e-12)
+    np.testing.assert_allclose(np.ravel(scalars["aspect_ratio"]), res.aspect_ratio[1:], atol=1e-12)
+
+
+@pytest.mark.parametrize("scheme,order", [("sbdf1", 1.0), ("sbdf2", 2.0)])
+def test_temporal_convergence_order(start16, scheme, order):
+    """Self-convergence of the final shape under dt -> dt/2 -> dt/4: slope within 0.3 of the nominal order."""
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
+    finals = []
+    for dt in (0.04, 0.02, 0.01):
+        res = jaxves.simulate(start16, phys, pulses.dc(), 0.8, jaxves.Numerics(n=16, dt=dt, scheme=scheme), save_every=0.8)
+        finals.append(np.concatenate([res.shapes[-1, 0], res.shapes[-1, 1], res.tmp[-1]]))
+    e1 = np.max(np.abs(finals[0] - finals[1]))
+    e2 = np.max(np.abs(finals[1] - finals[2]))
+    slope = np.log2(e1 / e2)
+    assert abs(slope - order) < 0.3, (e1, e2, slope)
+
+
+def test_unstable_run_stops_with_message_and_keeps_results(start16):
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=400.0, sigma_r=0.1)
+    num = jaxves.Numerics(n=16, dt=0.05, max_area_drift=1e-3, max_volume_drift=1e-3)
+    with pytest.raises(jaxves.SimulationError) as info:
+        jaxves.simulate(start16, phys, pulses.dc(), 4.0, num, save_every=0.5)
+    partial = info.value.result
+    assert partial.status != 0 and "stopped at t =" in partial.message
+    assert np.isfinite(partial.fail_time) and 0 < partial.fail_time <= 4.0
+    assert np.all(np.isfinite(partial.aspect_ratio)) and float(partial.t[-1]) < partial.fail_time
+    res = jaxves.simulate(start16, phys, pulses.dc(), 4.0, num, save_every=0.5, throw=False)
+    assert res.status == partial.status
+
+
+def test_bad_inputs_rejected_before_compile(start16):
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
+    with pytest.raises(ValueError, match="t_end"):
+        jaxves.simulate(start16, phys, pulses.dc(), -1.0)
+    with pytest.raises(ValueError, match="chi"):
+        jaxves.Physics(nu=0.9, chi=-0.1, beta=2.0, sigma_r=0.1)
+    with pytest.raises(ValueError, match="nu"):
+        jaxves.Physics(nu=1.2, chi=0.1, beta=2.0, sigma_r=0.1)
+    with pytest.raises(ValueError, match="scheme"):
+        jaxves.Numerics(scheme="rk4")
+    with pytest.raises(ValueError, match="n = 10"):
+        jaxves.Numerics(n=10)
+    with pytest.raises(TypeError, match="float64"):
+        geometry.Shape(np.zeros(17, dtype=np.float32), np.zeros(17, dtype=np.float32))

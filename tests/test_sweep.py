@@ -1,0 +1,173 @@
+"""Batched sweeps (jaxves.sweep): batch == one-by-one, sharding, resume, unstable members.
+
+Small and fast: n = 16, t_end = 2, four members (UP widths 0.72 and 0.78, which
+share the step counts (8, 13), times beta = 1 and an absurd beta = 1e4 that
+blows up within a step), chunks of two so every chunk holds a good and a bad
+member. One compile each for the lax.map batch, the vmap batch, the unbatched
+reference and (in a subprocess, started first so it overlaps) the two-device run.
+"""
+import os
+import subprocess
+import sys
+import textwrap
+
+import equinox as eqx
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxves
+from jaxves import integrate, pulses, sweep
+
+T_END = 2.0
+NUMERICS = jaxves.Numerics(n=16, dt=0.1)
+BASE = jaxves.Physics(nu=0.9, chi=0.01, beta=1.0, sigma_r=0.1)
+GRID = {"width": np.array([0.72, 0.78]), "beta": np.array([1.0, 1e4])}
+COMPARED = ["status", "final_aspect_ratio", "final_pole_ratio", "min_aspect_ratio", "area_drift", "volume_drift",
+            "aspect_ratio_series", "pole_ratio_series", "final_r", "final_z", "t_reached", "fail_time"]
+
+SHARDED = textwrap.dedent(f"""
+    import jax
+    jax.config.update("jax_enable_x64", True)
+    import numpy as np, jaxves
+    from jaxves import pulses, sweep
+    assert len(jax.devices()) == 2, jax.devices()
+    sweep.run_sweep(jaxves.Physics(nu=0.9, chi=0.01, beta=1.0, sigma_r=0.1), pulses.unipolar,
+                    {{"width": np.array([0.72, 0.78]), "beta": np.array([1.0, 1e4])}}, {T_END},
+                    jaxves.Numerics(n=16, dt=0.1), sys_argv_out, chunk_size=2)
+""")
+
+
+@pytest.fixture(scope="module")
+def sharded_job(tmp_path_factory):
+    """Start the two-device sweep in a subprocess right away (it runs while the other tests compile)."""
+    out = str(tmp_path_factory.mktemp("sharded") / "sharded.nc")
+    env = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu")
+    code = f"sys_argv_out = {out!r}\n" + SHARDED
+    proc = subprocess.Popen([sys.executable, "-c", code], env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    yield proc, out
+    if proc.poll() is None:
+        proc.kill()
+
+
+@pytest.fixture(scope="module")
+def reference(tmp_path_factory, sharded_job):
+    path = str(tmp_path_factory.mktemp("sweep") / "ref.nc")
+    ds = sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END, NUMERICS, path, chunk_size=2, batching="map")
+    return ds, path
+
+
+def _assert_same(a, b, tol=1e-10):
+    for name in COMPARED:
+        x, y = np.asarray(a[name].values, dtype=float), np.asarray(b[name].values, dtype=float)
+        np.testing.assert_array_equal(np.isnan(x), np.isnan(y), err_msg=name)
+        np.testing.assert_allclose(np.nan_to_num(x), np.nan_to_num(y), rtol=0, atol=tol, err_msg=name)
+    for name in ("sequence", "sequence_pole", "final_kind"):
+        assert list(a[name].values) == list(b[name].values), name
+
+
+def test_members_and_schedule():
+    params, shape = sweep.expand_grid(GRID)
+    assert shape == (2, 2)
+    np.testing.assert_array_equal(params["width"], [0.72, 0.72, 0.78, 0.78])
+    np.testing.assert_array_equal(params["beta"], [1.0, 1e4, 1.0, 1e4])
+    pulse = pulses.bipolar(0.3, 0.45)
+    dts, levels, real = sweep.member_schedule(pulse, T_END, 0.1, 30)
+    _, dts_ref, levels_ref = pulse.step_times(T_END, pulse.steps(T_END, 0.1))
+    assert real == len(dts_ref) == 3 + 5 + 13
+    np.testing.assert_array_equal(dts[:real], np.asarray(dts_ref))
+    np.testing.assert_array_equal(levels[:real], np.asarray(levels_ref))
+    assert np.all(dts[real:] == 0) and abs(dts.sum() - T_END) < 1e-12
+    with pytest.raises(ValueError):
+        sweep.expand_grid({"beta": [1.0, 2.0], "width": [1.0]}, product=False)
+
+
+def test_batch_equals_one_by_one_and_unstable_member_is_flagged(reference):
+    ds, _ = reference
+    assert int(ds.attrs["complete"]) == 1 and np.all(ds["done"].values == 1)
+    assert ds.attrs["batching"] == "map"
+    run = eqx.filter_jit(integrate.trajectory)
+    shape = jaxves.shapes.stress_free_shape(0.9, "prolate", n=16)
+    for i in range(ds.sizes["member"]):
+        beta, width = float(ds["beta"][i]), float(ds["width"][i])
+        if beta > 100:  # blows up: flagged with a failure time, frozen at its last good state
+            assert int(ds["status"][i]) != integrate.STATUS_OK
+            assert 0 < float(ds["fail_time"][i]) <= T_END
+            assert np.all(np.isnan(ds["aspect_ratio_series"][i].values[-5:]))
+            continue
+        assert int(ds["status"][i]) == integrate.STATUS_OK and np.isnan(float(ds["fail_time"][i]))
+        pulse = pulses.unipolar(width)
+        n_steps = pulse.steps(T_END, NUMERICS.dt)
+        assert n_steps == (8, 13)
+        physics = eqx.tree_at(lambda p: p.beta, BASE, jnp.asarray(beta))
+        state, (scalars, _) = run(shape, physics, pulse, T_END, n_steps, NUMERICS)
+        assert int(state.status) == 0 and abs(float(state.t) - T_END) < 1e-12
+        np.testing.assert_allclose(ds["final_r"][i].values, np.asarray(state.r), rtol=0, atol=1e-10)
+        np.testing.assert_allclose(ds["final_z"][i].values, np.asarray(state.z), rtol=0, atol=1e-10)
+        ar = np.asarray(scalars["aspect_ratio"]).ravel()
+        assert abs(float(ds["final_aspect_ratio"][i]) - ar[-1]) < 1e-10
+        assert abs(float(ds["min_aspect_ratio"][i]) - min(ar.min(), float(ds["aspect_ratio_series"][i, 0]))) < 1e-10
+
+
+def test_vmap_batch_equals_map_batch(reference, tmp_path):
+    ds, _ = reference
+    points = {"width": np.array([0.72, 0.72]), "beta": np.array([1.0, 1e4])}
+    other = sweep.run_sweep(BASE, pulses.unipolar, points, T_END, NUMERICS, str(tmp_path / "vmap.nc"),
+                            product=False, chunk_size=2, batching="vmap")
+    assert other.attrs["batching"] == "vmap"
+    _assert_same(other, ds.isel(member=[0, 1]))
+
+
+def test_resume_after_interruption(reference, tmp_path):
+    ds, _ = reference
+    path = str(tmp_path / "resume.nc")
+
+    def stop(info):
+        raise KeyboardInterrupt("simulated interruption")
+
+    with pytest.raises(KeyboardInterrupt):
+        sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END, NUMERICS, path, chunk_size=2, on_chunk=stop)
+    partial = sweep.load_sweep(path)
+    first = np.nonzero(partial["done"].values == 1)[0]
+    assert first.tolist() == [0, 1] and int(partial.attrs["complete"]) == 0
+    assert np.all(np.isnan(partial["final_aspect_ratio"].values[2:]))
+
+    seen = []
+    sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END, NUMERICS, path, chunk_size=2,
+                    on_chunk=lambda info: seen.append(info["members"].tolist()))
+    assert seen == [[2, 3]]  # the finished chunk is not recomputed
+    final = sweep.load_sweep(path)
+    assert int(final.attrs["complete"]) == 1
+    _assert_same(final, ds, tol=0.0)
+    assert final["chunk"].values.tolist() == [0, 0, 1, 1]
+
+    seen.clear()  # a complete file: nothing to do
+    sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END, NUMERICS, path, chunk_size=2,
+                    on_chunk=lambda info: seen.append(info))
+    assert seen == []
+    with pytest.raises(ValueError, match="different sweep"):
+        sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END + 1.0, NUMERICS, path, chunk_size=2)
+
+
+def test_as_grid(reference):
+    ds, _ = reference
+    g = sweep.as_grid(ds)
+    assert g["status"].dims == ("width", "beta")
+    np.testing.assert_array_equal(g["width"].values, GRID["width"])
+    assert g["status"].sel(beta=1.0).values.tolist() == [0, 0]
+    assert g["aspect_ratio_series"].dims == ("width", "beta", "time")
+
+
+def test_sharded_two_devices_equals_single_device(reference, sharded_job):
+    ds, _ = reference
+    proc, out = sharded_job
+    stdout, stderr = proc.communicate(timeout=240)
+    assert proc.returncode == 0, stderr[-3000:]
+    sharded = sweep.load_sweep(out)
+    assert int(sharded.attrs["n_devices"]) == 2
+    _assert_same(sharded, ds, tol=1e-12)
+
+
+def test_cli_usage_error():
+    assert sweep.cli_main(["--pulse", "up", "--n", "10", "--out", "/nonexistent/x.nc"]) == 2
