@@ -49,3 +49,18 @@ def test_velocity_api_and_tense_sphere():
     ur, uz = stokes.velocity(s, (-p2 * geo.n_r, -p2 * geo.n_z), phys)
     un = ur * geo.n_r + uz * geo.n_z
     assert float(un[0]) < 0 and float(un[16]) > 0
+
+
+@pytest.mark.parametrize("lam", [1.0, 0.1, 3.0, 10.0])
+def test_hadamard_rybczynski_drop(lam):
+    """Normal force cos(theta) n on a spherical drop: u.n = U cos(theta), U = 2(1+lam)/(3(2+3 lam)).
+
+    Hadamard-Rybczynski: U = F (1+lam) / (2 pi mu a (2 + 3 lam)) with total force F = 4 pi/3.
+    lam != 1 exercises the double layer and the second-kind solve.
+    """
+    s = geometry.sphere(32)
+    geo = s.geometry()
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=0.0, sigma_r=0.1, lam=lam)
+    ur, uz = stokes.velocity(s, (s.z * geo.n_r, s.z * geo.n_z), phys)
+    U = 2 * (1 + lam) / (3 * (2 + 3 * lam))
+    np.testing.assert_allclose(ur * geo.n_r + uz * geo.n_z, U * s.z, atol=1e-12)
