@@ -46,7 +46,8 @@ def legendre_modes(shape: Shape, lmax: int = 8):
     z = shape.z - centroid_z(shape)
     theta = jnp.arctan2(shape.r, z)
     radius = jnp.sqrt(shape.r**2 + z**2)
-    dtheta = spectral.derivative(theta, odd=True)  # theta is odd about the poles like r
+    # d theta/d alpha = (z r' - r z') / (r^2 + z^2) (theta itself is not periodic in alpha)
+    dtheta = (z * spectral.derivative(shape.r, odd=True) - shape.r * spectral.derivative(shape.z, odd=False)) / radius**2
     x = jnp.cos(theta)
     w = jnp.asarray(spectral.odd_quadrature_weights(shape.n))
     p_prev, p = jnp.ones_like(x), x
