@@ -112,9 +112,9 @@ def fields(shape: Shape, phi_m, amplitude, physics, op: ElectricOperator, geo: G
         tau_n=tau_n, tau_t=tau_t, dphi_m_dt=E_n_out - physics.conductance * phi_m)
 
 
-def traction(state: ElectricState, geo: Geometry):
+def traction(tau_n, tau_t, geo: Geometry):
     """Maxwell traction tau_n n + tau_t t as (f_r, f_z)."""
-    return (state.tau_n * geo.n_r + state.tau_t * geo.t_r, state.tau_n * geo.n_z + state.tau_t * geo.t_z)
+    return tau_n * geo.n_r + tau_t * geo.t_r, tau_n * geo.n_z + tau_t * geo.t_z
 
 
 def solve(shape: Shape, phi_m, amplitude, physics, numerics=None) -> ElectricState:

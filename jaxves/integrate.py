@@ -112,11 +112,23 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     geo = geometry(frozen)
 
     # 1-2. implicit charging and the Maxwell traction on the frozen shape
+    #    (skipped, through lax.cond, while the field is off and the membrane is discharged:
+    #    then phi_m stays 0 and there is no electric stress)
     layers = quadrature.layer_operators(rule, frozen)
-    op = electric.operator(frozen, physics, rule, geo, layers)
-    phi_new, phi_in, flux = op.implicit_charge(phi_hat, level, gamma, dt, physics.conductance)
-    est = electric.fields(frozen, phi_new, level, physics, op, geo, solution=(phi_in, flux))
-    fe_r, fe_z = electric.traction(est, geo)
+
+    def charge(_):
+        op = electric.operator(frozen, physics, rule, geo, layers)
+        phi, phi_in, flux = op.implicit_charge(phi_hat, level, gamma, dt, physics.conductance)
+        est = electric.fields(frozen, phi, level, physics, op, geo, solution=(phi_in, flux))
+        return phi, est.tau_n, est.tau_t
+
+    def discharged(_):
+        zero = jnp.zeros_like(phi_hat)
+        return zero, zero, zero
+
+    field_free = (level == 0.0) & (jnp.max(jnp.abs(phi_hat)) == 0.0)
+    phi_new, tau_n, tau_t = jax.lax.cond(field_free, discharged, charge, None)
+    fe_r, fe_z = electric.traction(tau_n, tau_t, geo)
 
     # 3. tension-constrained Stokes with linearly implicit bending
     mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio, layers.stokes_single)
@@ -179,7 +191,7 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
         t=new_state.t, aspect_ratio=aspect_ratio(shape_out), pole_ratio=pole_to_pole_ratio(shape_out),
         tmp_pole=new_state.phi[0], area=area(shape_out), volume=volume(shape_out),
         energy=bending_energy(shape_out), level=level, tension=keep(zeta, jnp.full_like(zeta, jnp.nan)),
-        tau_n=keep(est.tau_n, jnp.full_like(zeta, jnp.nan)), tau_t=keep(est.tau_t, jnp.full_like(zeta, jnp.nan)))
+        tau_n=keep(tau_n, jnp.full_like(zeta, jnp.nan)), tau_t=keep(tau_t, jnp.full_like(zeta, jnp.nan)))
     return new_state, output
 
 

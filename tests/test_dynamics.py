@@ -95,3 +95,16 @@ def test_bad_inputs_rejected_before_compile(start16):
         jaxves.Numerics(n=10)
     with pytest.raises(TypeError, match="float64"):
         geometry.Shape(np.zeros(17, dtype=np.float32), np.zeros(17, dtype=np.float32))
+
+
+def test_field_free_shortcut_matches_general_path(start16):
+    """With the field off and phi_m = 0 the electric solve is skipped; a vanishing field through the full path agrees."""
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
+    num = jaxves.Numerics(n=16, dt=0.05)
+    rule = integrate.quadrature.rule(16)
+    state = integrate.initial_state(start16)
+    step = jax.jit(lambda lv: integrate.step(state, 0.05, lv, phys, num, rule, True)[0])
+    skipped, general = step(0.0), step(1e-150)
+    np.testing.assert_allclose(skipped.r, general.r, atol=1e-14)
+    np.testing.assert_allclose(skipped.z, general.z, atol=1e-14)
+    assert float(jnp.max(jnp.abs(general.phi))) < 1e-140
