@@ -1,7 +1,8 @@
 """Semi-implicit time stepping of the coupled charging and shape evolution.
 
 One step from t^n to t^{n+1} = t^n + dt (variable-step SBDF2; SBDF1 when
-omega = 0), omega = dt / dt_prev:
+omega = 0, i.e. at the first step and wherever the field level jumps, since
+BDF2 across a kink of X(t) loses an order), omega = dt / dt_prev:
 
     gamma = (1 + 2 omega)/(1 + omega),  X^ = (1 + omega) X^n - omega^2/(1 + omega) X^{n-1},
     X* = (1 + omega) X^n - omega X^{n-1}   (extrapolated, frozen geometry).
@@ -58,6 +59,7 @@ class State(eqx.Module):
     z_prev: jax.Array
     phi_prev: jax.Array
     dt_prev: jax.Array
+    level_prev: jax.Array
     t: jax.Array
     area0: jax.Array
     volume0: jax.Array
@@ -91,7 +93,7 @@ def initial_state(shape: Shape, phi=None) -> State:
     phi = jnp.zeros_like(shape.r) if phi is None else f64(phi)
     return State(
         r=shape.r, z=shape.z, phi=phi, r_prev=shape.r, z_prev=shape.z, phi_prev=phi,
-        dt_prev=f64(jnp.inf), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
+        dt_prev=f64(jnp.inf), level_prev=f64(jnp.nan), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
         status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan))
 
 
@@ -99,7 +101,8 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     """Advance one step of length dt with field amplitude ``level``; returns (state, output)."""
     n1 = state.r.shape[-1]
     omega = dt / state.dt_prev if numerics.scheme == "sbdf2" else jnp.asarray(0.0)
-    omega = jnp.where(jnp.isfinite(omega), omega, 0.0)
+    # restart with SBDF1 where the field level jumps: BDF2 across a kink in X(t) is only first order
+    omega = jnp.where(jnp.isfinite(omega) & (level == state.level_prev), omega, 0.0)
     gamma = (1.0 + 2.0 * omega) / (1.0 + omega)
     c_now, c_prev = 1.0 + omega, omega**2 / (1.0 + omega)
 
@@ -183,6 +186,7 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
         r=keep(new_shape.r, state.r), z=keep(new_shape.z, state.z), phi=keep(phi_new, state.phi),
         r_prev=keep(old_shape.r, state.r_prev), z_prev=keep(old_shape.z, state.z_prev),
         phi_prev=keep(phi_prev_new, state.phi_prev), dt_prev=keep(jnp.asarray(dt, jnp.float64), state.dt_prev),
+        level_prev=keep(jnp.asarray(level, jnp.float64), state.level_prev),
         t=keep(state.t + dt, state.t), area0=state.area0, volume0=state.volume0,
         status=jnp.where(failed_now, status, state.status).astype(jnp.int32),
         fail_time=jnp.where(failed_now, state.t + dt, state.fail_time))
