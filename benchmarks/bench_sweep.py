@@ -166,11 +166,23 @@ def write(args, rows, serial_compile, serial_times, steps, sharded):
                       f"(XLA_FLAGS=--xla_force_host_platform_device_count={sharded['devices']}), batch "
                       f"{sharded['batch']}: compile + first call {sharded['compile_s']:.1f} s, run "
                       f"{sharded['run_s']:.2f} s, {sharded['sims_per_hour']:.0f} simulations per hour."]
-    lines += ["", "Reading: on this CPU `vmap` over members is slower per member than one member at a time "
-                  "(XLA's CPU code for the batched small dense solves and Jacobians of a step does not beat the "
-                  "unbatched kernels), so `run_sweep(batching='auto')` uses `lax.map` on CPU, where a batch costs "
-                  "the same as the serial loop minus the per-call overhead, and `vmap` on accelerators. Batch size "
-                  "on CPU then only sets the unit of saving/resuming; parallelism comes from devices (sharding).", ""]
+    best = max(rows, key=lambda r: r["sims_per_hour"])
+    serial_rate = 3600 / serial_times.mean()
+    ratio = {b: next(r["per_member_s"] for r in rows if r["mode"] == "vmap" and r["batch"] == b)
+             / next(r["per_member_s"] for r in rows if r["mode"] == "map" and r["batch"] == b)
+             for b in args.batches if {"map", "vmap"} <= set(args.modes)}
+    lines += ["", f"Reading: the best single-device rate is {best['sims_per_hour']:.0f} simulations per hour "
+                  f"({best['mode']}, batch {best['batch']}), {best['sims_per_hour'] / serial_rate:.2f}x the serial "
+                  "loop: on one CPU core a batch cannot beat one member at a time, because a step of one member "
+                  "(dense solves of size 3(n+1), n = 16) already keeps the core busy and the per-call overhead is "
+                  "small against a 0.4 s simulation. vmap costs "
+                  + ", ".join(f"{v:.2f}x (B={b})" for b, v in ratio.items())
+                  + " the time per member of lax.map, so `run_sweep(batching='auto')` uses lax.map on CPU (vmap "
+                  "on accelerators, where batching is what fills the device); the chunk size on CPU then only "
+                  "sets the unit of saving and resuming. The speed-up on CPU comes from devices: sharding the "
+                  "batch over forced host devices runs one member per core."
+                  + (f" Here 2 host devices gave {sharded['sims_per_hour'] / serial_rate:.2f}x the serial rate."
+                     if sharded else ""), ""]
     with open(args.out, "w") as f:
         f.write("\n".join(lines))
     print(f"wrote {args.out}")

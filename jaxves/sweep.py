@@ -45,15 +45,24 @@ in each segment), laid out as per-member arrays of step sizes and levels
 treats as no-ops. All members then share one static step count (the largest
 member total, at most ceil(t_end / dt) + number of segments), hence one
 compiled program for the whole sweep, and each member's result equals its own
-unbatched ``trajectory`` run to round-off (tests/test_sweep.py).
+unbatched ``trajectory`` run to round-off (tests/test_sweep.py). Padding
+steps still cost a step each (the scan has a static length), so members of
+one sweep should need similar step counts.
+
+Optionally (``grading=(dt_min, growth[, hold])``, see :func:`member_schedule`)
+every switch of the field level starts with small steps that grow
+geometrically to dt, for fast transients after a switch; members then no
+longer match ``trajectory``'s uniform segment steps. (At the seed's
+parameters this does not cure the failures of BP pulses after the reversal
+at beta >= 1.5: sweeps/results/phase_summary.md.)
 
 Batching and devices
 --------------------
 Inside a chunk the members are mapped with ``jax.vmap`` or ``jax.lax.map``
-(``batching``): on CPU, XLA runs the vmapped small dense solves of a step
-several times slower per member than one member at a time, so ``"auto"``
-picks ``lax.map`` on CPU and ``vmap`` on accelerators (timings in
-benchmarks/results/sweep.md). With more than one device the chunk is sharded
+(``batching``): on CPU one member already keeps a core busy, and vmap is
+no faster per member than lax.map (up to 1.5x slower at 8-16 members, several
+times slower when the machine is loaded), so ``"auto"`` picks ``lax.map`` on
+CPU and ``vmap`` on accelerators (timings in benchmarks/results/sweep.md). With more than one device the chunk is sharded
 over a 1-D mesh on the member axis (``jax.sharding.Mesh`` with axis
 ``"batch"``, inputs placed with ``NamedSharding(mesh, P("batch"))``, the
 per-device work under ``jax.shard_map``), so each device maps its own slice;
@@ -100,8 +109,10 @@ costs milliseconds and a reader always sees a complete file. Per member
   ``dt_max`` (its largest step), ``chunk`` (the chunk that computed it).
 
 Global attributes record the base physics, numerics, t_end, the grid, the
-batching, device count and a ``fingerprint`` (hash of everything that
-determines the results). With ``resume=True`` an existing file with the same
+batching, device count, a ``fingerprint`` (hash of everything that
+determines the results) and ``engine_hash`` (hash of the solver's source,
+:func:`engine_hash`; resuming with a changed solver warns and appends the new
+hash). With ``resume=True`` an existing file with the same
 fingerprint is continued: members with ``done == 1`` are not recomputed;
 a different fingerprint raises ValueError (use another path or resume=False).
 
@@ -139,6 +150,7 @@ __all__ = [
     "expand_grid",
     "member_schedule",
     "auto_chunk_size",
+    "engine_hash",
     "run_sweep",
     "load_sweep",
     "as_grid",
@@ -201,25 +213,66 @@ def expand_grid(grid: dict, product: bool = True):
     return arrays, None
 
 
-def member_schedule(pulse, t_end: float, dt: float, length: int | None = None):
+def member_schedule(pulse, t_end: float, dt: float, length: int | None = None, grading=None):
     """(dts, levels, real_steps) of one member, padded with dt = 0 steps to ``length``.
 
-    The steps are those of ``integrate.trajectory(..., pulse.steps(t_end, dt), ...)``:
+    grading=None: the steps of ``integrate.trajectory(..., pulse.steps(t_end, dt), ...)``,
     segment i gets n_i = ceil(len_i / dt) steps of size len_i / n_i.
+    grading=(dt_min, growth[, hold]): every segment that starts with a change of
+    the field level (including the switch-on at t = 0) begins with steps of
+    dt_min for a time ``hold`` (default 0), then dt_min growth, dt_min growth^2,
+    ... while they are below dt, then the rest of the segment in
+    ceil(rest / dt) equal steps (the step ratio stays <= growth,
+    well inside the zero-stability bound 1 + sqrt(2) of variable-step SBDF2).
+    This resolves the fast transients after a switch (e.g. a field reversal at
+    large beta) for ~10-30 extra steps per switch.
     """
-    n_steps = pulse.steps(t_end, dt)
-    total = int(sum(n_steps))
+    starts, ends, levels = (np.asarray(x, dtype=np.float64) for x in pulse.segments(t_end))
+    lengths = ends - starts
+    if grading is None:
+        counts = np.asarray(pulse.steps(t_end, dt))
+        dts = np.repeat(lengths / np.maximum(counts, 1).astype(float), counts)
+        seg = np.repeat(np.arange(len(counts)), counts)
+    else:
+        grading = tuple(float(x) for x in grading)
+        if len(grading) not in (2, 3):
+            raise ValueError(f"grading = {grading} must be (dt_min, growth) or (dt_min, growth, hold)")
+        dt_min, growth, hold = grading if len(grading) == 3 else grading + (0.0,)
+        if not (0 < dt_min <= dt and growth > 1.0 and hold >= 0):
+            raise ValueError(f"grading = {grading} needs 0 < dt_min <= dt, growth > 1 and hold >= 0")
+        pieces, seg = [], []
+        previous = 0.0
+        for i, (length_i, level) in enumerate(zip(lengths, levels)):
+            if length_i <= 0:
+                continue
+            steps = []
+            if level != previous:
+                h, used = dt_min, 0.0
+                n_hold = int(math.floor(min(hold, length_i) / dt_min * (1 + 1e-12)))
+                steps += [dt_min] * n_hold
+                used = n_hold * dt_min
+                while h < dt and used + h < length_i * (1 - 1e-12):
+                    steps.append(h)
+                    used += h
+                    h *= growth
+                rest = length_i - used
+            else:
+                rest = length_i
+            k = int(math.ceil(rest / dt - 1e-9)) if rest > 1e-14 * max(1.0, length_i) else 0
+            steps += [rest / k] * k
+            pieces.append(np.asarray(steps))
+            seg += [i] * len(steps)
+            previous = level
+        dts = np.concatenate(pieces) if pieces else np.zeros(0)
+        seg = np.asarray(seg, dtype=int)
+    total = int(dts.size)
     length = total if length is None else int(length)
     if total > length:
         raise ValueError(f"member needs {total} steps, more than the padded length {length}")
     if pulse.rise_time == 0.0:
-        starts, ends, levels = (np.asarray(x, dtype=np.float64) for x in pulse.segments(t_end))
-        lengths = ends - starts
-        counts = np.asarray(n_steps)
-        dts = np.repeat(lengths / np.maximum(counts, 1).astype(float), counts)
-        lv = np.repeat(levels, counts)
-    else:
-        _, dts, lv = (np.asarray(x, dtype=np.float64) for x in pulse.step_times(t_end, n_steps))
+        lv = levels[seg]
+    else:  # the amplitude at the end of each step, as Pulse.step_times
+        lv = np.asarray(pulse.amplitude(jnp.asarray(np.cumsum(dts))), dtype=np.float64)
     pad = length - total
     return np.concatenate([dts, np.zeros(pad)]), np.concatenate([lv, np.zeros(pad)]), total
 
@@ -391,6 +444,23 @@ _STRINGS = {
 # ----------------------------------------------------------------------------
 # the file
 # ----------------------------------------------------------------------------
+ENGINE_MODULES = ("config", "geometry", "spectral", "elliptic", "kernels", "quadrature", "electric", "stokes",
+                  "membrane", "integrate", "shapes", "pulses", "diagnostics")
+
+
+def engine_hash() -> str:
+    """Hash of the source of the numerical modules (recorded in sweep files; checked on resume)."""
+    h = hashlib.sha256()
+    folder = os.path.dirname(os.path.abspath(__file__))
+    for name in ENGINE_MODULES:
+        try:
+            with open(os.path.join(folder, f"{name}.py"), "rb") as f:
+                h.update(f.read())
+        except OSError:
+            pass
+    return h.hexdigest()[:16]
+
+
 def _fingerprint(payload: dict) -> str:
     return hashlib.sha256(json.dumps(payload, sort_keys=True).encode()).hexdigest()[:32]
 
@@ -427,6 +497,9 @@ def _write_atomic(ds, path: str):
     os.close(fd)
     try:
         ds.to_netcdf(tmp, engine="netcdf4")
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
         os.replace(tmp, path)
     except BaseException:
         if os.path.exists(tmp):
@@ -470,7 +543,7 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
               product: bool = True, shape: Shape | None = None, branch: str = "prolate",
               chunk_size: int | None = None, resume: bool = True, max_chunks: int | None = None,
               on_chunk=None, series_dt: float | None = None, batching: str = "auto", devices=None,
-              progress: bool = False, attrs: dict | None = None):
+              progress: bool = False, attrs: dict | None = None, grading=None):
     """Run every member of ``grid`` and save the per-member results to ``out_path`` (see the module docstring).
 
     Arguments:
@@ -493,6 +566,9 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
         batching: 'map' (jax.lax.map), 'vmap', or 'auto' (map on CPU, vmap otherwise).
         devices: devices of the 1-D mesh (default jax.devices()).
         progress: print a line per chunk to stderr. attrs: extra global attributes.
+        grading: None (each member's steps are exactly those of its own
+            ``trajectory`` run) or (dt_min, growth): graded steps after every
+            switch of the field (``member_schedule``).
     Returns:
         xarray.Dataset of the file (all members if it finished, else those done).
     Raises:
@@ -529,12 +605,14 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
 
     # pulses and step schedules per member
     pulse_list = [make_pulse(**{k: float(params[k][i]) for k in pulse_names}) for i in range(m)]
-    totals = [int(sum(p.steps(t_end, numerics.dt))) for p in pulse_list]
+    schedules = [member_schedule(p, t_end, numerics.dt, None, grading) for p in pulse_list]
+    totals = [s[2] for s in schedules]
     length = max(totals)
     dts = np.zeros((m, length))
     levels = np.zeros((m, length))
-    for i, p in enumerate(pulse_list):
-        dts[i], levels[i], _ = member_schedule(p, t_end, numerics.dt, length)
+    for i, (d, lv, total) in enumerate(schedules):
+        dts[i, :total], levels[i, :total] = d, lv
+    del schedules
 
     # initial shapes per member
     r0, z0, init = _initial_shapes(shape, branch, base["nu"], numerics.n)
@@ -545,11 +623,13 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
     numerics_attrs = {f.name: getattr(numerics, f.name) for f in dataclasses.fields(numerics)}
     payload = dict(format=FORMAT, params={k: v.tolist() for k, v in params.items()}, product=product,
                    physics={k: v.tolist() for k, v in base.items()}, numerics=numerics_attrs, t_end=t_end,
+                   grading=None if grading is None else [float(x) for x in grading],
                    pulses=[p.describe() for p in pulse_list],
                    schedule=hashlib.sha256(dts.tobytes() + levels.tobytes()).hexdigest(),
                    shapes=hashlib.sha256(r0.tobytes() + z0.tobytes()).hexdigest(), series=series_t.tolist())
     fingerprint = _fingerprint(payload)
 
+    engine = engine_hash()
     store = _empty_store(m, len(series_t), n_nodes)
     store["pulse"] = np.asarray([p.describe() for p in pulse_list], dtype=object)
     store["steps"] = np.asarray(totals, dtype=np.int32)
@@ -559,6 +639,14 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
         if old.attrs.get("fingerprint") != fingerprint:
             raise ValueError(f"{out_path} holds a different sweep (fingerprint {old.attrs.get('fingerprint')} "
                              f"!= {fingerprint}); use another out_path or resume=False")
+        engines = str(old.attrs.get("engine_hash", ""))
+        if engine not in engines.split(","):
+            import warnings
+
+            if np.any(old["done"].values == 0):
+                warnings.warn(f"resuming {out_path} with a changed solver (engine_hash {engine} not in {engines}): "
+                              "the members computed before and after the change may differ slightly", stacklevel=2)
+            engine = engines + "," + engine if engines else engine
         for name in list(_SCALARS) + list(_STRINGS) + ["aspect_ratio_series", "pole_ratio_series", "final_r", "final_z"]:
             values = old[name].values
             store[name] = values.astype(object) if name in _STRINGS else values.copy()
@@ -575,9 +663,11 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
 
     g_attrs = {
         "format": FORMAT, "title": "jaxves parameter sweep", "fingerprint": fingerprint,
+        "engine_hash": engine,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "grid_names": json.dumps(names), "grid_shape": json.dumps(list(grid_shape) if grid_shape else []),
         "product": int(product), "t_end": t_end, "steps_per_member": int(length),
+        "grading": "none" if grading is None else json.dumps([float(x) for x in grading]),
         "chunk_size": int(chunk_size), "batching": batching, "n_devices": int(n_dev),
         "platform": devices[0].platform, "branch": branch if shape is None else "given shape",
         "status_messages": json.dumps({str(k): v for k, v in integrate.STATUS_MESSAGES.items()}),
@@ -769,6 +859,8 @@ def _parser():
     p.add_argument("--branch", choices=("prolate", "oblate"), default="prolate", help="stress-free initial shape")
     p.add_argument("--chunk-size", type=int, default=None, dest="chunk_size")
     p.add_argument("--batching", choices=BATCHINGS, default="auto")
+    p.add_argument("--grading", nargs="+", type=float, metavar="X",
+                   help="DT_MIN GROWTH [HOLD]: small, geometrically growing steps after every switch of the field")
     p.add_argument("--no-resume", action="store_true", help="start again even if --out exists")
     p.add_argument("--plot", metavar="FILE.png", help="also draw the map of the sequence and final shape")
     p.add_argument("--out", required=True, metavar="FILE.nc")
@@ -802,7 +894,7 @@ def cli_main(argv=None) -> int:
             make_pulse = pulses.unipolar if args.pulse == "up" else (lambda width: pulses.bipolar(width, width))
         ds = run_sweep(physics, make_pulse, grid, args.t_end, numerics, args.out, chunk_size=args.chunk_size,
                        resume=not args.no_resume, batching=args.batching, progress=not args.quiet,
-                       attrs={"pulse_type": args.pulse})
+                       attrs={"pulse_type": args.pulse}, grading=args.grading)
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

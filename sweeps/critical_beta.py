@@ -121,6 +121,7 @@ def solve(n, dt, args, physics, run_dir, guess=None):
             betas = np.asarray(betas)
         t0 = time.time()
         path = os.path.join(run_dir, f"critical_beta_n{n}_dt{dt:g}_round{r}.nc")
+        resumed = os.path.exists(path) and int(sweep.load_sweep(path).attrs.get("complete", 0)) == 1
         ds = sweep.run_sweep(physics, pulses.dc, {"beta": betas}, args.t_end, numerics, path,
                              product=False, chunk_size=args.points, resume=True)
         seconds = time.time() - t0
@@ -136,7 +137,7 @@ def solve(n, dt, args, physics, run_dir, guess=None):
             br = bracket_of(evals, key)
             state[key] = None if br is None else dict(lo=br[0], hi=br[2], f_lo=br[1], f_hi=br[3], monotone=br[4],
                                                       estimate=secant(*br[:4]))
-        rounds.append(dict(betas=[float(b) for b in betas], seconds=round(seconds, 1), brackets=state,
+        rounds.append(dict(betas=[float(b) for b in betas], seconds=round(seconds, 1), resumed=resumed, brackets=state,
                            failed=int(np.sum(ds["status"].values != 0))))
         print(f"n={n} dt={dt:g} round {r}: {len(betas)} betas in {seconds:.0f} s; "
               + "; ".join(f"{k}: " + ("no bracket" if v is None else f"[{v['lo']:.5f}, {v['hi']:.5f}] -> "
@@ -149,6 +150,7 @@ def solve(n, dt, args, physics, run_dir, guess=None):
         record[f"bracket_{key}"] = None if b is None else [b["lo"], b["hi"]]
     record["evaluations"] = {f"{b:.6f}": v for b, v in sorted(evals.items())}
     record["seconds"] = round(time.time() - started, 1)
+    record["resumed"] = all(r["resumed"] for r in rounds)  # read back from an earlier run: seconds is not its cost
     return record
 
 
@@ -194,11 +196,13 @@ def main(argv=None):
                f"definition after the first round), up to {args.rounds} rounds or brackets < {args.tol}, secant "
                f"interpolation in the final bracket; later resolutions start from the previous beta_c +- {args.window}",
         convergence=[dict(n=r["n"], dt=r["dt"], beta_c_aspect=r["beta_c_aspect"], beta_c_pole=r["beta_c_pole"],
-                          bracket_aspect=r["bracket_aspect"], bracket_pole=r["bracket_pole"], seconds=r["seconds"])
+                          bracket_aspect=r["bracket_aspect"], bracket_pole=r["bracket_pole"], seconds=r["seconds"],
+                          resumed=r["resumed"])
                      for r in records],
         runs=records, date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.node(),
         command="python sweeps/critical_beta.py " + " ".join(sys.argv[1:] if argv is None else argv),
         total_seconds=round(time.time() - started, 1))
+    out.update(richardson(out["convergence"], best_res))
     with open(os.path.join(args.out_dir, "critical_beta.json"), "w") as f:
         json.dump(out, f, indent=1)
     with open(os.path.join(args.out_dir, "critical_beta.md"), "w") as f:
@@ -206,6 +210,22 @@ def main(argv=None):
     print(json.dumps(out["convergence"], indent=1))
     print(f"beta_c = {out['beta_c']:.5f} (aspect), {out['beta_c_pole']:.5f} (pole); seed {SEED_BETA_C}")
     return 0
+
+
+def richardson(convergence, best_res):
+    """dt -> 0 extrapolation (SBDF2: order 2) from the best n at dt and 2 dt, if both were run."""
+    n, dt = best_res
+    by = {(c["n"], c["dt"]): c for c in convergence}
+    coarse = by.get((n, 2 * dt))
+    if coarse is None:
+        return {}
+    fine = by[(n, dt)]
+    out = {}
+    for key in DEFINITIONS:
+        a, b = fine[f"beta_c_{key}"], coarse[f"beta_c_{key}"]
+        if a is not None and b is not None:
+            out[f"beta_c_{key}_dt0"] = a + (a - b) / 3.0
+    return {"richardson_dt0": dict(n=n, dts=[dt, 2 * dt], order=2, **out)} if out else {}
 
 
 def markdown(o) -> str:
@@ -223,8 +243,13 @@ def markdown(o) -> str:
         def fb(b):
             return "—" if b is None else f"[{b[0]:.5f}, {b[1]:.5f}]"
 
+        secs = f"{c['seconds']:.0f}" + (" (resumed from files)" if c.get("resumed") else "")
         lines.append(f"| {c['n']} | {c['dt']:g} | {fmt(c['beta_c_aspect'])} | {fb(c['bracket_aspect'])} | "
-                     f"{fmt(c['beta_c_pole'])} | {fb(c['bracket_pole'])} | {c['seconds']:.0f} |")
+                     f"{fmt(c['beta_c_pole'])} | {fb(c['bracket_pole'])} | {secs} |")
+    if "richardson_dt0" in o:
+        r = o["richardson_dt0"]
+        lines += ["", f"Richardson extrapolation dt -> 0 (order 2, n = {r['n']}, dt = {r['dts']}): aspect "
+                      f"{r.get('beta_c_aspect_dt0', float('nan')):.5f}, pole {r.get('beta_c_pole_dt0', float('nan')):.5f}."]
     lines.append("")
     return "\n".join(lines)
 

@@ -58,20 +58,27 @@ def categories(ds):
     return np.where(failed, "failed", seq + "/" + kind)
 
 
-def pick_check_points(ds, k: int):
-    """Member indices: ceil(k/2) on category boundaries, the rest spread over the map (no w = 0 column).
+def pick_check_points(ds, k: int, n_failed: int = 2):
+    """Member indices of the validation subset, and why each was picked.
 
-    Farthest-point sampling in the normalised (beta, width) index plane, so the
-    points cover the whole diagram. Returns (members, on_boundary flags).
+    Among members that completed at the map resolution: ceil((k - f)/2) on the
+    boundaries between categories (a 4-neighbour with another category), the
+    rest spread over the map; plus f = min(n_failed, #failed) members that
+    failed at the map resolution (does the finer one complete there?). The
+    zero-width column (no field at all) is left out. Farthest-point sampling in
+    the normalised (beta, width) index plane spreads the points over the diagram.
+    Returns (members, reasons) with reasons 'boundary' / 'interior' / 'failed'.
     """
     shape = tuple(json.loads(ds.attrs["grid_shape"]))  # (beta, width): the grid's order
     cat = categories(ds).reshape(shape)
     width_ax = np.asarray(ds.attrs["grid_width"], dtype=float).reshape(-1)
+    ok = cat != "failed"
     boundary = np.zeros(shape, bool)
-    boundary[1:, :] |= cat[1:, :] != cat[:-1, :]
-    boundary[:-1, :] |= cat[:-1, :] != cat[1:, :]
-    boundary[:, 1:] |= cat[:, 1:] != cat[:, :-1]
-    boundary[:, :-1] |= cat[:, :-1] != cat[:, 1:]
+    for sl_a, sl_b in (((slice(1, None), slice(None)), (slice(None, -1), slice(None))),
+                       ((slice(None), slice(1, None)), (slice(None), slice(None, -1)))):
+        differ = (cat[sl_a] != cat[sl_b]) & ok[sl_a] & ok[sl_b]
+        boundary[sl_a] |= differ
+        boundary[sl_b] |= differ
     bi, wi = np.meshgrid(np.arange(shape[0]), np.arange(shape[1]), indexing="ij")
     valid = width_ax[wi] > 0
     coords = np.stack([bi / max(shape[0] - 1, 1), wi / max(shape[1] - 1, 1)], axis=-1)
@@ -89,10 +96,13 @@ def pick_check_points(ds, k: int):
             picked.append(tuple(int(x) for x in cand[int(np.argmax(d))]))
         return picked
 
-    on_boundary = farthest(boundary & valid, (k + 1) // 2, [])
-    interior = farthest(~boundary & valid, k - len(on_boundary), on_boundary)
-    points = on_boundary + interior
-    return [int(np.ravel_multi_index(p, shape)) for p in points], [bool(boundary[p]) for p in points]
+    f = min(n_failed, int(np.sum(~ok & valid)))
+    on_boundary = farthest(boundary & valid, (k - f + 1) // 2, [])
+    interior = farthest(~boundary & ok & valid, k - f - len(on_boundary), on_boundary)
+    failed = farthest(~ok & valid, k - len(on_boundary) - len(interior), on_boundary + interior)
+    points = on_boundary + interior + failed
+    reasons = ["boundary"] * len(on_boundary) + ["interior"] * len(interior) + ["failed"] * len(failed)
+    return [int(np.ravel_multi_index(p, shape)) for p in points], reasons
 
 
 def figure(ds, label, t_m, path):
@@ -156,7 +166,8 @@ def main(argv=None):
         png = os.path.join(args.out_dir, f"phase_{key}{args.tag}.png")
         figure(ds, label, t_m, png)
         seqs, counts = np.unique(categories(ds).astype(str), return_counts=True)
-        entry = dict(label=label, file=os.path.relpath(out, HERE), figure=os.path.relpath(png, HERE),
+        root = os.path.dirname(HERE)
+        entry = dict(label=label, file=os.path.relpath(out, root), figure=os.path.relpath(png, root),
                      members=int(ds.sizes["member"]), seconds=round(t_map, 1),
                      failed=int(np.sum(ds["status"].values != 0)),
                      categories={s: int(c) for s, c in zip(seqs, counts)},
@@ -164,21 +175,28 @@ def main(argv=None):
                      max_volume_drift=float(np.nanmax(ds["volume_drift"].values)))
         print(f"{label}: {entry['members']} members in {t_map:.0f} s; {entry['categories']}", flush=True)
         if not args.no_check:
-            members, on_boundary = pick_check_points(ds, args.check_points)
+            members, reasons = pick_check_points(ds, args.check_points)
             points = {"beta": ds["beta"].values[members], "width": ds["width"].values[members]}
             checks = {}
             for (n, dt) in [tuple(args.check)] + [tuple(c) for c in args.candidates]:
                 t1 = time.time()
                 path = os.path.join(args.out_dir, f"phase_{key}{args.tag}_check_n{n}_dt{dt:g}.nc")
-                other = sweep.run_sweep(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt), path,
-                                        product=False, chunk_size=len(members), progress=True)
+                kw = dict(product=False, chunk_size=len(members), progress=True)
+                try:
+                    other = sweep.run_sweep(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt),
+                                            path, **kw)
+                except ValueError as err:  # another subset was checked before: start the file again
+                    if "different sweep" not in str(err):
+                        raise
+                    other = sweep.run_sweep(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt),
+                                            path, resume=False, **kw)
                 checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(time.time() - t1, 1))
             ref_name = f"n={args.check[0]}, dt={args.check[1]:g}"
             ref = checks[ref_name]["ds"]
             rows = []
             for j, i in enumerate(members):
                 row = dict(beta=float(ds["beta"][i]), width=float(ds["width"][i]),
-                           width_over_tm=float(ds["width"][i]) / t_m, boundary=on_boundary[j],
+                           width_over_tm=float(ds["width"][i]) / t_m, picked=reasons[j],
                            sequence=str(ds["sequence"][i].values), final_kind=str(ds["final_kind"][i].values),
                            status=int(ds["status"][i]), min_aspect_ratio=float(ds["min_aspect_ratio"][i]),
                            final_aspect_ratio=float(ds["final_aspect_ratio"][i]))
@@ -189,19 +207,30 @@ def main(argv=None):
                                      final_aspect_ratio=float(o["final_aspect_ratio"][j]))
                 rows.append(row)
 
-            def agreement(get):
-                same = [get(r) == (r[ref_name]["sequence"], r[ref_name]["final_kind"], r[ref_name]["status"])
-                        for r in rows]
-                return int(sum(same))
+            def compare(get):
+                """Agreement of (sequence, final shape) with the reference where both completed."""
+                both = agree_n = one_failed = both_failed = 0
+                for r in rows:
+                    mine, ref_ = get(r), r[ref_name]
+                    if mine["status"] == 0 and ref_["status"] == 0:
+                        both += 1
+                        agree_n += (mine["sequence"], mine["final_kind"]) == (ref_["sequence"], ref_["final_kind"])
+                    elif mine["status"] != 0 and ref_["status"] != 0:
+                        both_failed += 1
+                    else:
+                        one_failed += 1
+                return dict(agree=agree_n, both_completed=both, one_failed=one_failed, both_failed=both_failed)
 
-            agree = {f"n={args.n}, dt={args.dt:g} (map)": agreement(lambda r: (r["sequence"], r["final_kind"], r["status"]))}
+            agree = {f"n={args.n}, dt={args.dt:g} (map)": compare(lambda r: r)}
             for name in checks:
                 if name != ref_name:
-                    agree[name] = agreement(lambda r, name=name: (r[name]["sequence"], r[name]["final_kind"],
-                                                                  r[name]["status"]))
+                    agree[name] = compare(lambda r, name=name: r[name])
             entry["check"] = dict(reference=ref_name, points=rows, agreement=agree, n_points=len(rows),
                                   seconds={k: c["seconds"] for k, c in checks.items()})
             print(f"{label}: agreement with {ref_name} on {len(rows)} points: {agree}", flush=True)
+        entry["failed_at"] = [dict(beta=float(ds["beta"][i]), width_over_tm=float(ds["width"][i]) / t_m,
+                                   status=int(ds["status"][i]), fail_time=float(ds["fail_time"][i]))
+                              for i in np.nonzero(ds["status"].values != 0)[0]]
         summary["pulses"][key] = entry
     summary["total_seconds"] = round(time.time() - started, 1)
     with open(os.path.join(args.out_dir, f"phase_summary{args.tag}.json"), "w") as f:
@@ -221,29 +250,48 @@ def markdown(s) -> str:
              f"{s['grid']['nwidth']} widths w / t_m in {s['grid']['width_over_tm']}. Resolution of the maps: "
              f"n = {s['resolution']['n']}, dt = {s['resolution']['dt']}.", "",
              "Categories are `sequence/final shape` (sequence of the total-height aspect ratio crossing 1, "
-             "hysteresis 1e-3; final shape at t_end); `failed` = integrator status != 0.", ""]
+             "hysteresis 1e-3; final shape at t_end); `failed` = integrator status != 0.", "",
+             "Resolution choice: an 8 x 8 pilot (`sweeps/results/phase_summary_pilot.md`) compared n = 16, dt = 0.2; "
+             "n = 16, dt = 0.1 and n = 24, dt = 0.1 against n = 32, dt = 0.05 on 12 points per pulse type: every "
+             "disagreement was a failed run (dt = 0.2 fails far more often; n = 24 fails a little less often at "
+             "~3x the cost), so the maps use the cheapest resolution that never misclassified a completed run, "
+             "n = 16, dt = 0.1, and flag failures.", ""]
     for key, e in s["pulses"].items():
         lines += [f"## {e['label']}", "",
                   f"{e['members']} members in {e['seconds']:.0f} s, {e['failed']} failed; max area drift "
                   f"{e['max_area_drift']:.2e}, max volume drift {e['max_volume_drift']:.2e}. Files: `{e['file']}`, "
                   f"`{e['figure']}`.", "", "| category | members |", "|---|---|"]
         lines += [f"| {c} | {k} |" for c, k in e["categories"].items()]
+        if e["failed"]:
+            ft = [f["fail_time"] - f["width_over_tm"] * s["physics"]["t_m"] for f in e["failed_at"]]
+            lines += ["", f"Failed members (integrator status != 0, e.g. 2 = area drift > 1 %): {e['failed']}, "
+                          f"at beta >= {min(f['beta'] for f in e['failed_at']):.2f}; failure time minus pulse width: "
+                          f"median {np.median(ft):.2f}, range [{min(ft):.2f}, {max(ft):.2f}]."]
         if "check" in e:
             c = e["check"]
-            lines += ["", f"Validation on {c['n_points']} points (B = on a boundary of the map) against "
-                          f"{c['reference']} (seconds: {c['seconds']}). Agreement of sequence, final shape and status:"
-                          f" " + ", ".join(f"{k}: {v}/{c['n_points']}" for k, v in c["agreement"].items()), ""]
+            lines += ["", f"Validation on {c['n_points']} points against {c['reference']} (seconds: {c['seconds']}): "
+                          "the points are on the boundaries between categories (`boundary`), spread over the "
+                          "rest of the map (`interior`), or failed at the map resolution (`failed`).", ""]
+            for k, v in c["agreement"].items():
+                lines.append(f"- {k}: sequence and final shape agree on {v['agree']} of the {v['both_completed']} "
+                             f"points where both runs completed; one of the two failed on {v['one_failed']}, both on "
+                             f"{v['both_failed']}.")
             names = [k for k in c["points"][0] if k.startswith("n=")]
-            head = "| beta | w / t_m | B | map: seq / shape (min AR) | " + " | ".join(names) + " |"
-            lines += [head, "|" + "---|" * (4 + len(names))]
+            head = "| beta | w / t_m | picked | map: seq / shape (min AR) | " + " | ".join(names) + " |"
+            lines += ["", head, "|" + "---|" * (4 + len(names))]
             for r in c["points"]:
-                cells = [f"{r['beta']:.3f}", f"{r['width_over_tm']:.3f}", "B" if r["boundary"] else "",
-                         f"{r['sequence']} / {r['final_kind']} ({r['min_aspect_ratio']:.3f})"]
+                def cell(o):
+                    text = f"{o['sequence']} / {o['final_kind']} ({o['min_aspect_ratio']:.3f})"
+                    if o["status"] != 0:
+                        text += f" failed (status {o['status']})"
+                    return text
+
+                cells = [f"{r['beta']:.3f}", f"{r['width_over_tm']:.3f}", r["picked"], cell(r)]
                 for n in names:
                     o = r[n]
-                    flag = "" if (o["sequence"], o["final_kind"], o["status"]) == (r["sequence"], r["final_kind"], r["status"]) else " **differs**"
-                    cells.append(f"{o['sequence']} / {o['final_kind']} ({o['min_aspect_ratio']:.3f}){flag}"
-                                 + ("" if o["status"] == 0 else f" status {o['status']}"))
+                    same = (o["sequence"], o["final_kind"]) == (r["sequence"], r["final_kind"])
+                    both_ok = o["status"] == 0 and r["status"] == 0
+                    cells.append(cell(o) + ("" if same or not both_ok else " **differs**"))
                 lines.append("| " + " | ".join(cells) + " |")
         lines.append("")
     return "\n".join(lines)

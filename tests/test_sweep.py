@@ -83,6 +83,21 @@ def test_members_and_schedule():
         sweep.expand_grid({"beta": [1.0, 2.0], "width": [1.0]}, product=False)
 
 
+def test_graded_schedule():
+    pulse = pulses.bipolar(1.0, 1.5)
+    dts, levels, real = sweep.member_schedule(pulse, 4.0, 0.1, grading=(0.01, 1.2, 0.05))
+    assert abs(dts.sum() - 4.0) < 1e-12 and real == dts.size
+    t_end_steps = np.cumsum(dts)
+    for switch, level in ((0.0, 1.0), (1.0, -1.0), (2.5, 0.0)):  # each segment starts with hold, then growth
+        k = int(np.searchsorted(t_end_steps, switch + 1e-12, side="right")) if switch else 0
+        np.testing.assert_allclose(dts[k:k + 5], 0.01)
+        assert levels[k] == level
+    ratios = dts[1:] / dts[:-1]
+    assert ratios.max() <= 1.2 + 1e-12 and dts.max() <= 0.1 + 1e-12
+    with pytest.raises(ValueError):
+        sweep.member_schedule(pulse, 4.0, 0.1, grading=(0.2, 1.2))
+
+
 def test_batch_equals_one_by_one_and_unstable_member_is_flagged(reference):
     ds, _ = reference
     assert int(ds.attrs["complete"]) == 1 and np.all(ds["done"].values == 1)
