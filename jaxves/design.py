@@ -32,16 +32,17 @@ Every segment of a pulse is integrated with ``dt = length / n_steps`` for a
 static ``n_steps`` (``integrate.trajectory``), so the outcome is a smooth
 function of switch times, widths, levels and physical parameters. Two modes:
 
-* ``mode="forward"`` (jacfwd): cost ~ (1 + c p) forward runs for p scalar
-  parameters and memory independent of the number of steps (no tape). For the
-  handful of parameters of pulse design it is the faster mode: on this code a
-  tangent costs about 5-20 forward steps, the reverse pass about 30-70 (the
-  derivatives of the electric operator dominate both).
+* ``mode="forward"`` (jacfwd): cost ~ p tangent passes for p scalar
+  parameters (computed together, the primal once), memory independent of the
+  number of steps (no tape). For the handful of parameters of pulse design it
+  is the faster mode: at n = 16 (2-core CPU) a step costs ~1 ms, with one
+  tangent ~4 ms, with two ~7.5 ms, and a reverse-mode step (checkpointed, so
+  recomputed once) ~20-30 ms; forward mode also compiles 3-5x faster.
 * ``mode="reverse"`` (value_and_grad): cost independent of p; with
   ``Experiment.checkpoint`` (default) the frame loop is ``jax.checkpoint``-ed,
   so memory grows like frames + steps_per_frame (~ 2 sqrt(steps) with the
-  default frame size) instead of like the number of steps
-  (benchmarks/bench_gradient_memory.py).
+  default frame size) instead of like the number of steps: the tape of one
+  step is ~8 MiB at n = 16 (benchmarks/bench_gradient_memory.py).
 
 Float64 must be enabled by the caller (``jax.config.update("jax_enable_x64", True)``).
 """
@@ -467,7 +468,8 @@ class FitResult(eqx.Module):
     history: dict of numpy arrays, one row per evaluated iterate: step,
         value, merit, grad_norm, constraint (rows, m), multiplier (rows, m),
         penalty, time (s since start), params (dict of arrays), aux (dict).
-    n_evals: objective evaluations (each with its gradient).
+    n_evals: objective evaluations, each with its gradient (one per row plus
+        one after every multiplier/penalty update).
     converged: the stopping test (value_tol / stop) fired.
     """
 
@@ -531,7 +533,7 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
         learning_rate: float | Callable = 0.05, optimizer=None, has_aux: bool = False,
         constraint: Callable | None = None, method: str = "augmented_lagrangian", penalty: float = 10.0,
         penalty_growth: float = 4.0, max_penalty: float = 1e6, update_every: int = 20,
-        constraint_tol: float = 1e-3, reset_optimizer: bool = True, inner_floor: float = 0.05,
+        constraint_tol: float = 1e-3, reset_optimizer: bool = False, lr_floor: float = 0.05,
         parametrization: str = "transform",
         mode: str = "forward", value_tol: float | None = None, stop: Callable | None = None,
         callback: Callable | None = None, b1: float = 0.5) -> FitResult:
@@ -547,9 +549,8 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
             and gradient: the last iterate is evaluated too).
         learning_rate: float, or callable(step) -> float (a schedule, e.g.
             optax.cosine_decay_schedule(0.1, steps)), for the default optimiser,
-            Adam, on the unconstrained variables u. A float is constant without
-            a constraint; with one it restarts every outer iteration and decays
-            (cosine) to inner_floor * learning_rate within it.
+            Adam, on the unconstrained variables u. A float decays (cosine) to
+            lr_floor * learning_rate over the steps.
         b1: Adam's first-moment decay (0.5 by default: the usual 0.9 makes the
             iterates of constrained problems overshoot and orbit the optimum).
         optimizer: any optax GradientTransformation instead (learning_rate, b1 unused).
@@ -562,7 +563,8 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
             below a quarter of the previous outer iteration's.
         penalty: initial mu.
         reset_optimizer: restart the optimiser's moments at every outer
-            iteration (the merit function changed; avoids momentum overshoot).
+            iteration (off by default: with Adam the restart's first steps are
+            full-size jumps).
         parametrization: 'transform' (x = lo + (hi-lo) sigmoid(u), lo + softplus(u),
             hi - softplus(u) or u: the bounds can never be violated) or 'project'
             (optimise x itself and clip it to the bounds after every update).
@@ -592,14 +594,10 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
     u = to_unbounded(x0, bounds) if parametrization == "transform" else _project(x0, bounds)
     if callable(learning_rate):
         schedule = learning_rate
-    elif constraint is not None:
-        def schedule(k, lr=float(learning_rate)):
-            # cosine restarts per outer iteration: each inner problem is solved
-            # with a decaying step, so the multiplier update sees a converged iterate
-            return lr * (inner_floor + (1.0 - inner_floor) * 0.5 * (1.0 + math.cos(math.pi * (k % update_every) / update_every)))
     else:
-        def schedule(k, lr=float(learning_rate)):
-            return lr
+        def schedule(k, lr=float(learning_rate), n=max(steps, 1)):
+            # cosine decay from lr to lr_floor * lr over the run
+            return lr * (lr_floor + (1.0 - lr_floor) * 0.5 * (1.0 + math.cos(math.pi * min(k, n) / n)))
     if optimizer is None:
         opt = optax.inject_hyperparams(optax.adam)(learning_rate=float(schedule(0)), b1=b1)
     else:
@@ -630,8 +628,10 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
     t0 = time.perf_counter()
     converged = False
     last_violation = math.inf
+    n_evals = 0
     for it in range(steps + 1):
         (merit_v, (value, aux, g)), grad = fn(u, lam, jnp.asarray(mu))
+        n_evals += 1
         gnorm = float(np.sqrt(sum(float(jnp.sum(v**2)) for v in jax.tree.leaves(grad))))
         viol = float(jnp.max(g)) if m else -math.inf
         record = dict(step=it, value=float(value), merit=float(merit_v), grad_norm=gnorm,
@@ -654,8 +654,9 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
             last_violation = max(viol, 0.0)
             if reset_optimizer:
                 opt_state = new_state(u, it)
-            # the merit changed: re-evaluate before stepping
+            # the merit changed: re-evaluate its gradient before stepping
             (merit_v, (value, aux, g)), grad = fn(u, lam, jnp.asarray(mu))
+            n_evals += 1
         opt_state = _set_lr(opt_state, it)
         updates, opt_state = opt.update(grad, opt_state, u)
         u = optax.apply_updates(u, updates)
@@ -676,7 +677,7 @@ def fit(objective: Callable, init_params: Mapping, bounds: Mapping | None = None
         idx = int(np.nanargmin(history["merit"]))
     best = rows[idx]
     return FitResult(params=best["params"], value=best["value"], constraint=best["constraint"], aux=best["aux"],
-                     last_params=rows[-1]["params"], history=history, n_evals=len(rows), converged=converged)
+                     last_params=rows[-1]["params"], history=history, n_evals=n_evals, converged=converged)
 
 
 # ----------------------------------------------------------------------------
@@ -743,6 +744,8 @@ def find_root(fun: Callable, lo: float, hi: float, *, target: float = 0.0, xtol:
         lo, hi: bracket with fun(lo) - target and fun(hi) - target of opposite sign.
         xtol: stop when the bracket (or the Newton step) is shorter; ftol: stop
             when |fun(x) - target| < ftol.
+        max_iter: evaluations after the bracket ends (0 returns the first
+            guess, the secant point of the bracket, unevaluated).
         values: optional known (fun(lo), fun(hi)) to skip the two end evaluations.
     Raises: ValueError if [lo, hi] does not bracket a root.
     """
@@ -788,7 +791,7 @@ def find_root(fun: Callable, lo: float, hi: float, *, target: float = 0.0, xtol:
     side = 0
     converged = False
     it = 0
-    f, s, aux = fa, math.nan, aux_lo
+    f, s, aux = math.nan, math.nan, {}  # nothing evaluated at x yet (max_iter = 0 returns the first guess)
     for it in range(1, max_iter + 1):
         f, s, aux = evaluate(x, kind)
         if abs(f) < ftol:

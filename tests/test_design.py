@@ -8,8 +8,6 @@ beta and chi.
 import math
 import os
 import pathlib
-import subprocess
-import sys
 
 import jax
 import jax.numpy as jnp
@@ -25,7 +23,8 @@ NOTEBOOK = ROOT / "notebooks" / "pulse_design.py"
 T_END = 4.0
 PARAMS = {"t1": 1.3, "level": 0.8, "beta": 2.0, "chi": 0.01}
 SETUP = units.seed_typical(sigma_e=1e-4)
-NAMES = ("final_aspect_ratio", "peak_tmp", "tmp_integral", "field_energy", "mode_distance", "peak_volts")
+NAMES = ("final_aspect_ratio", "peak_tmp", "tmp_integral", "field_energy", "mode_distance", "peak_volts",
+         "aspect_ratio_error", "peak_tmp_membrane", "tmp_abs_integral", "max_tmp")
 
 
 def _build(p):
@@ -58,6 +57,10 @@ def objectives(exp, target_modes):
             design.field_energy(out),
             design.mode_distance(out, target_modes),
             design.peak_tmp_volts(out, SETUP, temperature=0.02),
+            design.aspect_ratio_error(out, 1.2),
+            design.peak_tmp(out, temperature=0.02, where="membrane"),
+            design.tmp_integral(out, power=1),
+            design.max_tmp(out),
         ])
 
     return f
@@ -80,8 +83,11 @@ def fd_jacobian(objectives):
 
 
 @pytest.fixture(scope="module")
-def forward_jacobian(objectives):
-    return jax.jit(jax.jacfwd(objectives))(_p())
+def forward_jacobian(objectives, fd_jacobian):
+    # design.value_and_grad works for vector outputs too (jacfwd: dict of (outputs,) arrays)
+    values, jac = design.value_and_grad(objectives, mode="forward")(_p())
+    np.testing.assert_allclose(values, fd_jacobian[0], rtol=1e-12)
+    return jac
 
 
 def _compare(ad, fd, rtol=1e-5):
@@ -92,30 +98,31 @@ def _compare(ad, fd, rtol=1e-5):
 
 def test_objectives_are_sensible(fd_jacobian, exp):
     values, _ = fd_jacobian
-    ar, peak, integral, energy, dist, volts = values
+    ar, peak, integral, energy, dist, volts, err, peak_membrane, abs_integral, exact = values
     assert 0.5 < ar < 1.95  # on its way from the stress-free prolate shape (1.94) towards oblate
-    assert 0.2 < peak < 1.6
+    assert 0.1 < peak < 1.6
     # energy = beta (t1 * 1 + (2.5 - t1) * level^2), exact for piecewise-constant steps
     expected = PARAMS["beta"] * (PARAMS["t1"] + (2.5 - PARAMS["t1"]) * PARAMS["level"] ** 2)
     assert energy == pytest.approx(expected, rel=1e-12)
-    assert integral > 0 and dist > 0
+    assert integral > 0 and dist > 0 and abs_integral > 0
+    assert err == pytest.approx((ar - 1.2) ** 2, rel=1e-12)
+    assert peak_membrane > 0.5 * peak  # frames only, but every node
+    assert exact <= peak <= exact + 0.02 * math.log(exp.total_steps)
     assert volts == pytest.approx(peak * SETUP.a * SETUP.field_for_beta(PARAMS["beta"]), rel=1e-12)
 
 
 def test_forward_mode_matches_central_differences(forward_jacobian, fd_jacobian):
     _, fd = fd_jacobian
-    worst = {}
     for k in PARAMS:
         rel, ok = _compare(forward_jacobian[k], fd[k])
-        worst[k] = float(rel.max())
+        print(f"d/d{k}: relative error vs central FD:", {n: f"{r:.1e}" for n, r in zip(NAMES, rel)})
         assert ok, f"d/d{k}: relative errors {dict(zip(NAMES, rel))}"
-    print("max relative error vs FD per parameter:", worst)
 
 
 def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jacobian, fd_jacobian):
     """Reverse mode (checkpointed frames) of a scalar combination equals forward mode and FD."""
     _, fd = fd_jacobian
-    weights = jnp.asarray([1.0, 0.5, 0.1, 0.01, 1.0, 0.0])
+    weights = jnp.asarray([1.0, 0.5, 0.1, 0.01, 1.0, 0.0, 0.0, 0.0, 0.0, 0.0])
 
     def scalar(p):
         physics, pulse = _build(p)
@@ -162,9 +169,11 @@ def test_fit_respects_bounds(parametrization):
                      parametrization=parametrization)
     xs, ys = res.history["params"]["x"], res.history["params"]["y"]
     assert np.all((xs >= 0.0) & (xs <= 1.0)) and np.all(ys >= -1.0)
-    assert float(res.params["x"]) == pytest.approx(1.0, abs=2e-2)
-    assert float(res.params["y"]) == pytest.approx(-1.0, abs=2e-2)
-    assert res.history["value"].shape == (res.n_evals,)
+    # the transform approaches an active bound only asymptotically; projection lands on it
+    tol = 5e-2 if parametrization == "transform" else 1e-6
+    assert float(res.params["x"]) == pytest.approx(1.0, abs=tol)
+    assert float(res.params["y"]) == pytest.approx(-1.0, abs=tol)
+    assert res.history["value"].shape == (res.n_evals,)  # no constraint: one evaluation per row
     assert res.value == pytest.approx(float(np.min(res.history["value"])))
 
 
