@@ -46,6 +46,42 @@ SEED_CONSERVATION_N220 = dict(dA=(0.0041, 0.0006, 0.0019), dV=(0.0089, 0.0098, 0
 # --------------------------------------------------------------------------
 # running
 # --------------------------------------------------------------------------
+def limit_blas_threads(threads: int = 1) -> str:
+    """Single-threaded OpenBLAS unless OPENBLAS_NUM_THREADS is set; returns a description.
+
+    jaxlib's CPU LU (the dense step solve) calls scipy's OpenBLAS, whose worker
+    threads busy-wait when the cores are shared: on this 2-core machine under
+    load, the LU of the 3(n+1) = 147 step matrix (n = 48) took ~125 ms CPU with
+    the default threads against ~0.3 ms single-threaded (sizes <= 144 stay on
+    one thread and are unaffected). The variable is read when scipy's OpenBLAS
+    is first loaded (at the first LU); if it is already loaded, its
+    ``*_set_num_threads`` is called through ctypes.
+    """
+    import ctypes
+
+    if "OPENBLAS_NUM_THREADS" in os.environ:
+        return f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']} (from the environment)"
+    os.environ["OPENBLAS_NUM_THREADS"] = str(threads)
+    done = []
+    try:
+        with open("/proc/self/maps") as fh:
+            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and ".so" in line}
+    except OSError:
+        libs = set()
+    for lib in sorted(libs):
+        try:
+            handle = ctypes.CDLL(lib)
+        except OSError:
+            continue
+        for sym in ("scipy_openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
+                    "openblas_set_num_threads", "openblas_set_num_threads64_"):
+            if hasattr(handle, sym):
+                getattr(handle, sym)(ctypes.c_int(threads))
+                done.append(os.path.basename(lib))
+                break
+    return f"OPENBLAS_NUM_THREADS={threads} (set by the script" + (f"; also via ctypes in {', '.join(done)}" if done else "") + ")"
+
+
 def physics_of(preset):
     """jaxves.Physics with array leaves, so that every preset shares one compiled program per (n, dt)."""
     import jax.numpy as jnp
@@ -131,7 +167,17 @@ def metrics(result, cpu, wall):
         final_dA=float(area[-1] / area[0] - 1.0), final_dV=float(vol[-1] / vol[0] - 1.0),
         status=int(result.status), message=result.message, cpu=cpu, wall=wall, steps=int(t.size - 1),
         last_oblate_crossing=last_crossing_time(result, below=True),
+        **_largest_jump("dA", area, t), **_largest_jump("dV", vol, t),
     )
+
+
+def _largest_jump(key, values, t):
+    """The largest single-step relative change of ``values`` and the time of that step."""
+    if values.size < 2:
+        return {f"step_{key}": 0.0, f"t_step_{key}": float("nan")}
+    jumps = np.abs(np.diff(values)) / abs(values[0])
+    i = int(np.nanargmax(jumps))
+    return {f"step_{key}": float(jumps[i]), f"t_step_{key}": float(t[i + 1])}
 
 
 def _ar_at(result, time_):
@@ -229,8 +275,13 @@ def figures(out, results, presets_, fine_results=None, resolution=""):
     for name, res in results.items():
         p = presets_[name]
         fig = plot.shape_montage(res, times=p.shape_times, pulse=p.pulse,
-                                 title=f"{name}: {p.pulse.describe()}, sequence {res.sequence}")
+                                 title=f"{name}: {p.pulse.describe()}, sequence {res.sequence} ({resolution})")
         files[f"{name}_shapes"] = _save(fig, os.path.join(out, f"{name}_shapes.png"))
+        fine = (fine_results or {}).get(name)
+        if res.status != 0 and fine is not None:  # the coarse run stopped: show the fine one too
+            fig = plot.shape_montage(fine, times=p.shape_times, pulse=p.pulse,
+                                     title=f"{name}: {p.pulse.describe()}, sequence {fine.sequence} (fine resolution)")
+            files[f"{name}_shapes_fine"] = _save(fig, os.path.join(out, f"{name}_shapes_fine.png"))
     pair = [k for k in ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid") if k in results]
     if len(pair) == 2:
         fig = plot.aspect_ratio_vs_time({f"{k.split('-')[-1]} start ({results[k].sequence})": results[k] for k in pair},
@@ -268,15 +319,13 @@ def write_report(out, rows, settings, files, extra_sections):
         "# jaxves validation against the seed paper",
         "",
         f"Generated {settings['date']} by `{settings['command']}`.",
-        f"Machine: {settings['machine']}.",
+        f"Machine: {settings['machine']}; threads: {settings['blas']}.",
         "",
         f"Coarse runs: n = {settings['n']}, dt = {settings['dt']}, {settings['scheme']}; "
         + (f"fine reruns: n = {settings['fine_n']}, dt = {settings['fine_dt']}. "
            if settings.get("fine_n") else "no fine reruns. ")
-        + f"Compile (first call of each program, short warm-up run): coarse {settings['compile_cpu']:.1f} s CPU "
-          f"/ {settings['compile_wall']:.1f} s wall"
-        + (f", fine {settings['fine_compile_cpu']:.1f} s CPU / {settings['fine_compile_wall']:.1f} s wall."
-           if settings.get("fine_n") else "."),
+        + "Compile (first call of each program, a short warm-up run; CPU/wall s): "
+        + ", ".join(f"{k}: {v[0]:.1f}/{v[1]:.1f}" for k, v in settings["compile"].items()) + ".",
         "All presets share one compiled program per resolution (Physics with array leaves), so the CPU/wall "
         "times below are run times without compile. Wall time is inflated by other jobs on the machine; CPU "
         "time (time.process_time, all threads of this process) is the better cost measure.",
@@ -293,8 +342,12 @@ def write_report(out, rows, settings, files, extra_sections):
     ]
     for r in rows:
         c, f = r["coarse"], r.get("fine")
-        conv = "n/a" if f is None else ("yes" if r["converged"] else
-                                        f"no ({'outcome' if not r['same_outcome'] else 'dAR'} {r['dar']:.3g})")
+        if f is None:
+            conv = "n/a"
+        elif r["converged"] is None:
+            conv = "n/a (a run stopped)"
+        else:
+            conv = "yes" if r["converged"] else f"no ({'outcome' if not r['same_outcome'] else 'dAR'} {r['dar']:.3g})"
         verdict = "-" if r["ok"] is None else ("PASS" if r["ok"] else "FINDING")
         lines.append(
             f"| {r['name']} | {r['expect']} | {c['sequence']} | {c['final_kind']} | {c['final_ar']:.4f} | "
@@ -304,7 +357,7 @@ def write_report(out, rows, settings, files, extra_sections):
     for r in rows:
         lines.append(f"- **{r['name']}** ({r['description']}): coarse: {r['check']}"
                      + (f"; fine: {r['fine_check']}" if r.get("fine_check") else "")
-                     + (f"; status: {r['coarse']['message']}" if r['coarse']['status'] else ""))
+                     + "".join(f"; n={rr['n']}, dt={rr['dt']}: {rr['check']}" for rr in r.get("refine", {}).values()))
     for title, body in extra_sections:
         lines += ["", f"## {title}", "", *body]
     lines += ["", "## Figures", ""]
@@ -319,12 +372,19 @@ def write_report(out, rows, settings, files, extra_sections):
 # --------------------------------------------------------------------------
 # driver
 # --------------------------------------------------------------------------
+def _refine_plan(n, dt, fine_n, fine_dt):
+    """Extra resolutions for the cases that disagree with the seed or do not converge:
+    the coarse n at the fine dt (separates n from dt) and the fine n at half the fine dt."""
+    return [("refine-dt", n, fine_dt), ("refine-both", fine_n, fine_dt / 2)]
+
+
 def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt=0.025, out=DEFAULT_OUT,
-                   t_end=None, ar_tol=1e-2, make_figures=True, log=print, command=None):
+                   t_end=None, ar_tol=1e-2, make_figures=True, log=print, command=None, blas=None, refine=True):
     """Run the presets in ``cases`` (default all), write report.md/summary.json/figures to ``out``.
 
     t_end caps every preset's end time (for quick runs). fine_n = 0 (or None) skips the reruns.
-    Returns the list of per-case rows (dicts).
+    refine: rerun the cases that disagree with the seed, stop, or do not converge at two more
+    resolutions (:func:`_refine_plan`) as evidence. Returns the list of per-case rows (dicts).
     """
     from . import presets
     from ._checks import require_x64
@@ -334,19 +394,22 @@ def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt
     os.makedirs(out, exist_ok=True)
     settings = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=_machine(),
                     command=command or "jaxves.validate.run_validation", n=n, dt=dt, scheme=scheme,
-                    fine_n=fine_n or None, fine_dt=fine_dt if fine_n else None, ar_tol=ar_tol, t_end_cap=t_end)
+                    fine_n=fine_n or None, fine_dt=fine_dt if fine_n else None, ar_tol=ar_tol, t_end_cap=t_end,
+                    blas=blas or f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
     ps = {c: presets.get(c) for c in cases}
     resolutions = [("coarse", n, dt)] + ([("fine", fine_n, fine_dt)] if fine_n else [])
     results = {"coarse": {}, "fine": {}}
     metric = {"coarse": {}, "fine": {}}
-    for level, nn, dd in resolutions:
-        for c in cases:  # initial shapes first (their solver has its own compile)
+
+    def run_level(level, nn, dd, which):
+        for c in which:  # initial shapes first (their solver has its own compile)
             initial_shape(ps[c], nn)
         cpu, wall = warm_up(nn, dd, scheme)
-        settings[("" if level == "coarse" else "fine_") + "compile_cpu"] = cpu
-        settings[("" if level == "coarse" else "fine_") + "compile_wall"] = wall
+        settings.setdefault("compile", {}).setdefault(f"n={nn} dt={dd}", (cpu, wall))
         log(f"[{level}] n={nn} dt={dd}: compile/warm-up {cpu:.1f} s CPU, {wall:.1f} s wall")
-        for c in cases:
+        results.setdefault(level, {})
+        metric.setdefault(level, {})
+        for c in which:
             res, cpu, wall = run_case(ps[c], nn, dd, scheme, t_end=t_end)
             results[level][c] = res
             metric[level][c] = metrics(res, cpu, wall)
@@ -354,6 +417,9 @@ def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt
             log(f"[{level}] {c:<22} {m['sequence']:<6} {m['final_kind']:<8} AR {m['final_ar']:.4f} "
                 f"min {m['min_ar']:.4f} dA {m['max_dA']:.1e} dV {m['max_dV']:.1e} cpu {cpu:.1f} s wall {wall:.1f} s"
                 + ("" if res.status == 0 else f"  [{res.message}]"))
+
+    for level, nn, dd in resolutions:
+        run_level(level, nn, dd, cases)
 
     rows = []
     for c in cases:
@@ -364,80 +430,145 @@ def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt
         if c in results["fine"]:
             fok, ftext = check(c, results["fine"][c], p)
             same, dar, conv = converged(metric["coarse"][c], metric["fine"][c], ar_tol)
+            stopped = metric["coarse"][c]["status"] or metric["fine"][c]["status"]
             row.update(fine=metric["fine"][c], fine_ok=fok, fine_check=ftext, same_outcome=same, dar=dar,
-                       converged=conv, max_ar_diff=compare_ar(results["coarse"][c], results["fine"][c]))
+                       converged=None if stopped else conv,
+                       max_ar_diff=compare_ar(results["coarse"][c], results["fine"][c]))
         rows.append(row)
 
-    extra = []
-    # conservation table
-    if "conservation-beta4.6" in cases:
-        body = ["Percent |A - A0|/A0 and |V - V0|/V0 at t = t_m/10, t_m/2, t_m (beta = 4.6, chi = 0.02, DC, "
-                "stress-free start).", "",
-                "| run | dA % (t_m/10, t_m/2, t_m) | dV % (t_m/10, t_m/2, t_m) |", "|---|---|---|",
-                f"| seed N=220, dt=1e-5 | {', '.join(map(str, SEED_CONSERVATION_N220['dA']))} | "
-                f"{', '.join(map(str, SEED_CONSERVATION_N220['dV']))} |"]
-        for level, nn, dd in resolutions:
-            if "conservation-beta4.6" in results[level]:
-                d = conservation_rows(results[level]["conservation-beta4.6"], ps["conservation-beta4.6"])
-                body.append(f"| jaxves n={nn}, dt={dd} | {', '.join(f'{x:.2g}' for x in d['dA'])} | "
-                            f"{', '.join(f'{x:.2g}' for x in d['dV'])} |")
-        extra.append(("Conservation table (seed Table I)", body))
-    # beta = 4.6 starts
+    # the beta = 4.6 pair: 'visibly different' decides their verdict
     pair = ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid")
+    pair_rows = {}
     if all(k in cases for k in pair):
-        body = ["Seed: the spheroid start and the stress-free start give visibly different shapes, TMP and "
-                "stresses. Differences (stress-free minus spheroid) on common times:", ""]
-        body += ["| resolution | max over t of \\|AR_sf - AR_sph\\| (at t) | AR at shape times sf / sph | "
-                 "max \\|TMP_pole diff\\| |", "|---|---|---|---|"]
-        for level, nn, dd in resolutions:
-            if not all(k in results[level] for k in pair):
-                continue
-            a, b = results[level][pair[0]], results[level][pair[1]]
-            ta = np.asarray(a.t, float)
-            arb = np.interp(ta, np.asarray(b.t, float), np.asarray(b.aspect_ratio, float))
-            diff = np.abs(np.asarray(a.aspect_ratio, float) - arb)
-            i = int(np.argmax(diff))
-            tmpd = np.max(np.abs(np.asarray(a.tmp_pole, float)
-                                 - np.interp(ta, np.asarray(b.t, float), np.asarray(b.tmp_pole, float))))
-            at = "; ".join(f"t={t:g}: {_ar_at(a, t):.3f}/{_ar_at(b, t):.3f}" for t in ps[pair[0]].shape_times
-                           if t <= ta[-1])
-            body.append(f"| n={nn}, dt={dd} | {diff[i]:.3f} (t={ta[i]:.2f}) | {at} | {tmpd:.3f} |")
+        for level in results:
+            if all(k in results[level] for k in pair):
+                pair_rows[level] = start_difference(results[level][pair[0]], results[level][pair[1]], ps[pair[0]])
+        for r in rows:
+            if r["name"] in pair:
+                d = pair_rows["coarse"]
+                r["ok"] = bool(d["max_diff"] > 0.02)
+                r["check"] += f"; max |AR_sf - AR_sph| = {d['max_diff']:.3f} at t = {d['t_max']:.2f} (visible if > 0.02)"
+
+    # refinement of the cases that disagree, stop or do not converge
+    refine_levels = []
+    if refine and fine_n:
+        todo = [r["name"] for r in rows if r["ok"] is False or r.get("converged") is False
+                or r["coarse"]["status"] or r.get("fine", {}).get("status")]
+        if todo:
+            for level, nn, dd in _refine_plan(n, dt, fine_n, fine_dt):
+                if any(nn == n0 and dd == d0 for _, n0, d0 in resolutions + refine_levels):
+                    continue
+                run_level(level, nn, dd, todo)
+                refine_levels.append((level, nn, dd))
             for r in rows:
-                if r["name"] in pair and level == "coarse":
-                    r["ok"] = bool(diff[i] > 0.02)
-                    r["check"] += f"; max |AR_sf - AR_sph| = {diff[i]:.3f} at t = {ta[i]:.2f} (visible if > 0.02)"
-        extra.append(("DC beta = 4.6: stress-free versus spheroid start", body))
-    # bp-half-tm reaches oblate sooner than up-tm
-    if "bp-half-tm" in cases and "up-tm" in cases:
-        body = []
-        for level, nn, dd in resolutions:
-            if "bp-half-tm" in metric[level] and "up-tm" in metric[level]:
-                tb, tu = (metric[level][k]["last_oblate_crossing"] for k in ("bp-half-tm", "up-tm"))
-                body.append(f"- n={nn}, dt={dd}: last crossing to oblate at t = {tb:.2f} for BP(t_m/2, t_m/2) "
-                            f"and t = {tu:.2f} for UP(t_m): {'sooner' if tb < tu else 'NOT sooner'}.")
-        extra.append(("'Final oblate, reached sooner than UP(t_m)' (bp-half-tm)", body))
+                if r["name"] in todo:
+                    r["refine"] = {}
+                    for level, nn, dd in refine_levels:
+                        rok, rtext = check(r["name"], results[level][r["name"]], ps[r["name"]])
+                        r["refine"][level] = dict(n=nn, dt=dd, ok=rok, check=rtext, **metric[level][r["name"]])
+    all_levels = resolutions + refine_levels
+
+    extra = []
     # findings
     body = []
     for r in rows:
-        if r["ok"] is False:
-            txt = f"- **{r['name']}**: seed: {r['expect']}. Coarse: {r['check']}."
-            if "fine" in r:
-                txt += (f" Fine (n={fine_n}, dt={fine_dt}): {r['fine_check']} -> "
-                        + ("the disagreement persists under refinement (outcome converged)."
-                           if r["fine_ok"] is False and r["same_outcome"] else
-                           "the fine run agrees with the seed: a resolution effect of the coarse setting."
-                           if r["fine_ok"] else "outcome not converged."))
-            body.append(txt)
-        if r.get("converged") is False:
-            body.append(f"- **{r['name']}** not converged between resolutions: sequence {r['coarse']['sequence']} "
-                        f"vs {r['fine']['sequence']}, final AR {r['coarse']['final_ar']:.4f} vs "
-                        f"{r['fine']['final_ar']:.4f} (max |AR diff| over time {r['max_ar_diff']:.3g}).")
-        if r["coarse"]["status"]:
-            body.append(f"- **{r['name']}** stopped: {r['coarse']['message']}")
-    extra.insert(0, ("Findings", body or ["None: every testable seed outcome is reproduced, and converged."]))
-    extra.append(("Max |AR(t) - AR_fine(t)| over the run", [
-        "| case | max over t |", "|---|---|",
-        *[f"| {r['name']} | {r['max_ar_diff']:.3g} |" for r in rows if "max_ar_diff" in r]]))
+        name = r["name"]
+        ev = [f"n={n}, dt={dt}: {r['check']}"]
+        if "fine" in r:
+            ev.append(f"n={fine_n}, dt={fine_dt}: {r['fine_check']}")
+        for level, rr in r.get("refine", {}).items():
+            ev.append(f"n={rr['n']}, dt={rr['dt']}: {rr['check']} (max dA/A {rr['max_dA']:.1e}, "
+                      f"max dV/V {rr['max_dV']:.1e}, final AR {rr['final_ar']:.4f})")
+        for m_, (nn, dd) in ((r["coarse"], (n, dt)), (r.get("fine"), (fine_n, fine_dt))):
+            if m_ and (m_["step_dA"] > 1e-4 or m_["step_dV"] > 1e-4):
+                ev.append(f"largest one-step jumps at n={nn}, dt={dd}: |dA/A| {m_['step_dA']:.1e} at t = "
+                          f"{m_['t_step_dA']:.4g}, |dV/V| {m_['step_dV']:.1e} at t = {m_['t_step_dV']:.4g}")
+        oks = [r["ok"], r.get("fine_ok")] + [rr["ok"] for rr in r.get("refine", {}).values()]
+        if r["ok"] is False or r["coarse"]["status"]:
+            if all(o is False for o in oks if o is not None):
+                verdict = "disagrees with the seed at every resolution tried"
+            elif oks[-1] is True:
+                verdict = ("agrees with the seed once resolved: the default setting (coarse) is not enough for "
+                           "this case")
+            else:
+                verdict = "depends on the resolution (not converged)"
+            body.append(f"- **{name}** (seed: {r['expect']}): {verdict}. Evidence: " + "; ".join(ev) + ".")
+        elif r.get("converged") is False:
+            body.append(f"- **{name}** agrees with the seed but the final AR is not converged to "
+                        f"{ar_tol:g}: " + "; ".join(ev) + f" (max |AR diff| over time {r['max_ar_diff']:.3g}).")
+    extra.append(("Findings", body or ["None: every testable seed outcome is reproduced, and converged."]))
+
+    # case-specific evidence
+    if "two-step-late" in cases:
+        body = ["Seed: the two-step pulse (beta 2 until t = 17, beta 0.7 until t = 21, then off) ends prolate, "
+                "while UP(2 t_m) = UP(21) at beta = 2 ends oblate (POPO). Both runs here, at every resolution:", "",
+                "| run | AR(17) | AR(21) | TMP pole (21) | last crossing to oblate | sequence | final AR |",
+                "|---|---|---|---|---|---|---|"]
+        for level, nn, dd in all_levels:
+            for c in ("two-step-late", "up-2tm"):
+                if c in results.get(level, {}):
+                    res = results[level][c]
+                    body.append(f"| {c}, n={nn}, dt={dd} | {_ar_at(res, 17):.4f} | {_ar_at(res, 21):.4f} | "
+                                f"{float(np.asarray(res.tmp_pole)[_at(res, 21)]):.4f} | "
+                                f"{_f(last_crossing_time(res), '{:.2f}')} | {res.sequence} | "
+                                f"{float(res.aspect_ratio[-1]):.4f} |")
+        extra.append(("Two-step late switch versus UP(2 t_m)", body))
+    if "conservation-beta4.6" in cases:
+        body = ["Percent |A - A0|/A0 and |V - V0|/V0 at t = t_m/10, t_m/2, t_m (beta = 4.6, chi = 0.02, DC, "
+                "stress-free start).", "",
+                "| run | dA % (t_m/10, t_m/2, t_m) | dV % (t_m/10, t_m/2, t_m) | steps |", "|---|---|---|---|",
+                f"| seed N=220, dt=1e-5 | {', '.join(map(str, SEED_CONSERVATION_N220['dA']))} | "
+                f"{', '.join(map(str, SEED_CONSERVATION_N220['dV']))} | 1050000 |"]
+        for level, nn, dd in all_levels:
+            if "conservation-beta4.6" in results.get(level, {}):
+                res = results[level]["conservation-beta4.6"]
+                d = conservation_rows(res, ps["conservation-beta4.6"])
+                body.append(f"| jaxves n={nn}, dt={dd} | {', '.join(f'{x:.2g}' for x in d['dA'])} | "
+                            f"{', '.join(f'{x:.2g}' for x in d['dV'])} | {len(res.t) - 1} |")
+        extra.append(("Conservation table (seed Table I)", body))
+    if pair_rows:
+        body = ["Seed: the spheroid start and the stress-free start give visibly different shapes, TMP and "
+                "stresses. Differences (stress-free vs spheroid) on common times:", "",
+                "| resolution | max over t of \\|AR_sf - AR_sph\\| (at t) | AR at shape times sf / sph | "
+                "max \\|TMP_pole diff\\| |", "|---|---|---|---|"]
+        for (level, nn, dd) in resolutions:
+            if level in pair_rows:
+                d = pair_rows[level]
+                body.append(f"| n={nn}, dt={dd} | {d['max_diff']:.3f} (t={d['t_max']:.2f}) | {d['at']} | {d['tmp']:.3f} |")
+        extra.append(("DC beta = 4.6: stress-free versus spheroid start", body))
+    beta2 = [c for c in BETA2_PULSES if c in cases]
+    if beta2:
+        body = ["The seed says BP(t_m/2, t_m/2) reaches its final oblate shape sooner than UP(t_m), and that "
+                "bipolar pulses hasten the approach to the metastable oblate shape. Two measures: the time of the "
+                "last crossing to oblate (from then on AR < 1), and the settling time = last time with "
+                "|AR(t) - AR(t_end)| > 0.01.", "",
+                "| case | " + " | ".join(f"n={nn}, dt={dd}: last crossing to oblate | settling time"
+                                         for _, nn, dd in resolutions) + " |",
+                "|---|" + "---|---|" * len(resolutions)]
+        for c in beta2:
+            cells = []
+            for level, nn, dd in resolutions:
+                res = results[level][c]
+                flag = "" if res.status == 0 else " (stopped)"
+                cells.append(f"{_f(last_crossing_time(res), '{:.2f}')}{flag} | {settling_time(res):.2f}{flag}")
+            body.append(f"| {c} | " + " | ".join(cells) + " |")
+        extra.append(("Settling times of the beta = 2 pulses", body))
+    if "max_ar_diff" in (rows[0] if rows else {}):
+        extra.append((f"Max |AR(t) - AR(t) at n={fine_n}, dt={fine_dt}| over the run", [
+            "| case | max over t |", "|---|---|",
+            *[f"| {r['name']} | {r['max_ar_diff']:.3g} |" for r in rows if "max_ar_diff" in r]]))
+
+    body = ["Largest single-step relative change of area and volume (and the time of that step); pulse switches "
+            "(field off, reversal) are where the drift concentrates.", "",
+            "| case | " + " | ".join(f"n={nn}, dt={dd}: dA/A (t) | dV/V (t)" for _, nn, dd in resolutions) + " |",
+            "|---|" + "---|---|" * len(resolutions)]
+    for r in rows:
+        cells = []
+        for level, _, _ in resolutions:
+            m_ = metric[level][r["name"]]
+            cells.append(f"{m_['step_dA']:.1e} ({m_['t_step_dA']:.4g}) | {m_['step_dV']:.1e} ({m_['t_step_dV']:.4g})")
+        body.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    extra.append(("Largest one-step area and volume jumps", body))
 
     files = {}
     if make_figures:
@@ -450,7 +581,41 @@ def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt
     return rows
 
 
+def settling_time(result, tol=0.01):
+    t = np.asarray(result.t, float)
+    ar = np.asarray(result.aspect_ratio, float)
+    far = np.nonzero(np.abs(ar - ar[-1]) > tol)[0]
+    return float(t[far[-1] + 1]) if far.size and far[-1] + 1 < t.size else (float(t[0]) if not far.size else float("nan"))
+
+
+def start_difference(a, b, preset):
+    """max |AR_a - AR_b| over common times, AR at the shape times, max |TMP_pole difference|."""
+    ta = np.asarray(a.t, float)
+    tb = np.asarray(b.t, float)
+    diff = np.abs(np.asarray(a.aspect_ratio, float) - np.interp(ta, tb, np.asarray(b.aspect_ratio, float)))
+    i = int(np.argmax(diff))
+    tmp = float(np.max(np.abs(np.asarray(a.tmp_pole, float) - np.interp(ta, tb, np.asarray(b.tmp_pole, float)))))
+    at = "; ".join(f"t={t:g}: {_ar_at(a, t):.3f}/{_ar_at(b, t):.3f}" for t in preset.shape_times if t <= ta[-1])
+    return dict(max_diff=float(diff[i]), t_max=float(ta[i]), at=at, tmp=tmp)
+
+
+def limit_xla_threads() -> str:
+    """Single-threaded XLA CPU pool unless JAXVES_XLA_THREADS is set (only effective before JAX's
+    backend starts, i.e. before the first computation): on a shared machine the default pool's
+    threads busy-wait and inflate CPU time (seen 4x on this 2-core machine under load)."""
+    from jax._src import xla_bridge
+
+    if "JAXVES_XLA_THREADS" in os.environ:
+        return "XLA default thread pool"
+    if getattr(xla_bridge, "_backends", None):
+        return "XLA thread pool unchanged (backend already started)"
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
+    return "XLA single-threaded"
+
+
 def main(argv=None):
+    blas = limit_blas_threads() + "; " + limit_xla_threads()
     import jax
 
     jax.config.update("jax_enable_x64", True)
@@ -467,11 +632,12 @@ def main(argv=None):
     ap.add_argument("--t-end", type=float, default=None, help="cap every preset's end time (quick runs)")
     ap.add_argument("--ar-tol", type=float, default=1e-2)
     ap.add_argument("--no-figures", action="store_true")
+    ap.add_argument("--no-refine", action="store_true", help="no extra reruns of the findings")
     args = ap.parse_args(argv)
     for c in args.cases or ():
         presets.get(c)  # readable error for unknown names
     rows = run_validation(args.cases, args.n, args.dt, args.scheme, args.fine_n, args.fine_dt, args.out,
-                          args.t_end, args.ar_tol, not args.no_figures,
+                          args.t_end, args.ar_tol, not args.no_figures, blas=blas, refine=not args.no_refine,
                           log=lambda s: print(s, flush=True),
                           command="python -m jaxves.validate " + " ".join(sys.argv[1:] if argv is None else argv))
     return 0 if all(r["ok"] is not False for r in rows) else 1

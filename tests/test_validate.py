@@ -11,7 +11,7 @@ def test_validate_smoke(tmp_path):
     assert len(rows) == 1
     row = rows[0]
     assert row["coarse"]["status"] == 0
-    assert row["coarse"]["t_last"] == 1.0
+    assert abs(row["coarse"]["t_last"] - 1.0) < 1e-9
     assert row["coarse"]["max_dA"] < 1e-2 and row["coarse"]["max_dV"] < 1e-2
     # over t in [0, 1] the DC beta = 2 vesicle is still prolate (POP needs t ~ 2): the check reports a
     # disagreement with the seed's full-run outcome, which the table marks as FINDING
