@@ -64,7 +64,7 @@ def ellip_core(m1, m1_max=_M1_LEGENDRE):
     Kl = K(m1')/pi and El = (K(m1') - E(m1'))/pi are evaluated at
     m1' = min(m1, m1_max) (require 0.5 <= m1_max < 1), i.e. they are the true
     log coefficients only where m1 <= m1_max; elsewhere they are finite
-    placeholders with finite gradients (this keeps sqrt(m) away from m = 0).
+    substitutes with finite gradients (this keeps sqrt(m) away from m = 0).
     For m1 < 0.5, E is obtained from Legendre's relation
     E = K S' + pi / (2 K') with primes at parameter m1 (sum of positive
     terms), since K (1 - S) cancels as m -> 1.

@@ -113,7 +113,7 @@ def _l_table(k, e, m1, jmin, jmax):
 def _u_closed(g, needed, cf):
     """Closed-form U(n, p) (elliptic) and log coefficients, valid where cf.
 
-    Outside cf, safe placeholder arguments are used (finite values/gradients).
+    Outside cf, safe substitute arguments are used (finite values/gradients).
     Returns dict (n, p) -> (value, unwindowed log coefficient).
     """
     Q = g["Q"]
