@@ -4,19 +4,21 @@ Cases: UP(t_m) at beta = 2 (preset up-tm, t_end 44) and DC at beta = 4.6,
 chi = 0.02 (preset conservation-beta4.6, t_end = t_m = 10.5), both from the
 stress-free start. Grid: n in {16, 24, 32, 48} x dt in {0.2, 0.1, 0.05,
 0.025, 0.0125} x scheme in {sbdf1, sbdf2}; sbdf2 also at dt = 0.00625,
-0.003125, 0.0015625 for n in {24, 32} (--ext-dts, --ext-ns); and, at n = 32,
-'sbdf2-restart': sbdf2 whose multistep history is dropped at every pulse
-switch (the first step of each segment is an SBDF1 step), to test whether the
-switches limit the order.
+0.003125, 0.0015625 for n in {24, 32} (--ext-dts, --ext-ns); and, with
+--restart-ns 32, 'sbdf2-restart': sbdf2 whose multistep history this script drops at every
+pulse switch (the first step of each segment is an SBDF1 step). Since commit
+09b2500 jaxves.integrate restarts by itself where the level jumps, so the two
+must agree exactly (a check of that restart); before it, sbdf2 was only
+first order for UP(t_m) (measured slope 0.97 of the max AR error).
 
-Reference. The brief's reference (n = 64, dt = 0.005, sbdf2) turned out not
-to be converged to 1e-3 for UP(t_m) (it has a first-order error from the
-pulse switch), so the reference is a Richardson extrapolation
-X_ref = 2 X(h/2) - X(h) of two sbdf2 runs at n = 32 (--ref-n), h = 0.00125
-(--ref-dt), which removes the leading first-order error term (and leaves
--C2 h^2/2 of a second-order one). Checks in the report: the n = 64,
-dt = 0.005 run against it, |X(h/2) - X_ref| (size of the correction), and
-n = 32 against n = 64 at dt = 0.005 (spatial error of the reference).
+Reference: a Richardson extrapolation X_ref = X(h/2) + (X(h/2) - X(h))/(2^p - 1)
+of two sbdf2 runs at n = 32 (--ref-n), h = 0.00125 (--ref-dt), p = 2
+(--richardson-order; p = 1 was used while sbdf2 was first order across
+switches, and leaves 2/3 of the correction, ~1e-5 in the DC case, as error). The brief's reference (n = 64, dt = 0.005,
+sbdf2) is checked against it: its temporal error (2e-4 in max AR for the
+DC beta = 4.6 case) is too large for the 1e-4 target. Also reported:
+|X(h/2) - X_ref| (size of the correction) and n = 32 against n = 64 at
+dt = 0.005 (spatial error of the reference).
 Errors: max over time of |AR - AR_ref| (reference interpolated linearly
 onto each run's step times), |final AR - ref|, max over time of
 |TMP_pole - ref|, and max |dA/A|, |dV/V| over the run.
@@ -133,12 +135,13 @@ def run_fixed(shape, physics, pulse, t_end, n, dt, scheme, restart=False):
     return res
 
 
-def richardson(fine, coarse):
-    """X_ref = 2 X(h/2) - X(h) on the coarse run's times (first-order extrapolation)."""
+def richardson(fine, coarse, order):
+    """X_ref = X(h/2) + (X(h/2) - X(h)) / (2^order - 1) on the coarse run's times."""
     t = coarse["t"]
     ref = {"t": t}
     for k in ("aspect_ratio", "tmp_pole"):
-        ref[k] = 2.0 * np.interp(t, fine["t"], fine[k]) - coarse[k]
+        xf = np.interp(t, fine["t"], fine[k])
+        ref[k] = xf + (xf - coarse[k]) / (2.0**order - 1.0)
     return ref
 
 
@@ -198,16 +201,22 @@ def main(argv=None):
     ap.add_argument("--schemes", nargs="*", default=["sbdf1", "sbdf2"])
     ap.add_argument("--ext-dts", type=float, nargs="*", default=[0.00625, 0.003125, 0.0015625])
     ap.add_argument("--ext-ns", type=int, nargs="*", default=[24, 32])
-    ap.add_argument("--restart-ns", type=int, nargs="*", default=[32])
+    ap.add_argument("--restart-ns", type=int, nargs="*", default=[],
+                    help="n values for the 'sbdf2-restart' check (identical to sbdf2 since commit 09b2500)")
     ap.add_argument("--ref-n", type=int, default=32)
     ap.add_argument("--ref-dt", type=float, default=0.00125, help="Richardson from ref-dt and ref-dt/2")
+    ap.add_argument("--richardson-order", type=float, default=2.0,
+                    help="assumed order of the reference runs' error (sbdf2 with the restart at switches: 2)")
     ap.add_argument("--check-n", type=int, default=64, help="the brief's reference, checked against ours")
     ap.add_argument("--check-dt", type=float, default=0.005)
     ap.add_argument("--order-n", type=int, default=32)
     ap.add_argument("--t-end-cap", type=float, default=None, help="cap the end times (quick runs)")
     ap.add_argument("--quick", action="store_true", help="tiny grid to /tmp/work_precision (smoke run)")
     ap.add_argument("--out", default=os.path.join(HERE, "results"))
+    ap.add_argument("--replot", action="store_true", help="rewrite the .md and .png from the .json in --out (no runs)")
     args = ap.parse_args(argv)
+    if args.replot:
+        return replot(args)
     if args.quick:
         args.ns, args.dts, args.ref_n, args.ref_dt = [16, 24], [0.2, 0.1, 0.05], 24, 0.0125
         args.ext_dts, args.ext_ns, args.restart_ns, args.check_n, args.check_dt = [0.025], [24], [24], 32, 0.025
@@ -250,7 +259,7 @@ def main(argv=None):
     for label in cases:
         coarse = run(label, args.ref_n, args.ref_dt, "sbdf2")
         fine = run(label, args.ref_n, args.ref_dt / 2, "sbdf2")
-        refs[label] = richardson(fine, coarse)
+        refs[label] = richardson(fine, coarse, args.richardson_order)
         ref_checks[(label, f"correction |X(h/2) - X_ref|, n={args.ref_n}, h/2={args.ref_dt / 2:g}")] = dict(
             n=args.ref_n, dt=args.ref_dt / 2, **errors(fine, refs[label]), cpu=fine["cpu"])
         brief = run(label, args.check_n, args.check_dt, "sbdf2")
@@ -334,7 +343,8 @@ def main(argv=None):
                 blas=f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS')}, "
                      f"XLA_FLAGS='{os.environ.get('XLA_FLAGS', '')}'",
                 reference=dict(n=args.ref_n, dt=args.ref_dt / 2, coarse_dt=args.ref_dt, scheme="sbdf2",
-                               method="Richardson 2 X(h/2) - X(h)"),
+                               order=args.richardson_order,
+                               method=f"Richardson X(h/2) + (X(h/2) - X(h))/(2^{args.richardson_order:g} - 1)"),
                 t_end={k: c["t_end"] for k, c in cases.items()}, check_vs_simulate=check_diff,
                 compile={f"n={n} {s}": v for (n, s), v in compile_cost.items()},
                 total_cpu_s=total_cpu, total_wall_s=total_wall)
@@ -347,6 +357,19 @@ def main(argv=None):
     figure(rows, cases, args, os.path.join(args.out, "work_precision.png"))
     write_md(rows, orders, targets, ref_checks, meta, args, os.path.join(args.out, "work_precision.md"))
     log(f"total {total_cpu:.0f} s CPU, {total_wall:.0f} s wall; wrote {args.out}/work_precision.*")
+
+
+def replot(args):
+    with open(os.path.join(args.out, "work_precision.json")) as fh:
+        data = json.load(fh)
+    split = lambda k: tuple(k.split(" | ", 1))  # noqa: E731
+    orders = {split(k): v for k, v in data["orders"].items()}
+    targets = {(split(k)[0], float(split(k)[1])): v for k, v in data["targets"].items()}
+    ref_checks = {split(k): v for k, v in data["reference_checks"].items()}
+    cases = {k: dict(t_end=v) for k, v in data["meta"]["t_end"].items()}
+    figure(data["rows"], cases, args, os.path.join(args.out, "work_precision.png"))
+    write_md(data["rows"], orders, targets, ref_checks, data["meta"], args, os.path.join(args.out, "work_precision.md"))
+    print(f"rewrote {args.out}/work_precision.md and .png from the json")
 
 
 def figure(rows, cases, args, path):
@@ -395,14 +418,18 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
          f"Generated {meta['date']} by `{meta['command']}`.",
          f"Machine: {meta['machine']}, load average at start {meta['load_average_at_start'][0]:.2f}; "
          f"{meta['blas']}. Total {meta['total_cpu_s']:.0f} s CPU, {meta['total_wall_s']:.0f} s wall.", "",
-         f"Reference: Richardson extrapolation 2 X(h/2) - X(h) of sbdf2 runs at n = {args.ref_n}, h = {args.ref_dt:g} "
-         "(see 'Accuracy of the reference' for why not the n = 64, dt = 0.005 run). Errors: max over time of "
+         f"Reference: {meta['reference'].get('method', 'Richardson 2 X(h/2) - X(h)')} of sbdf2 runs at n = "
+         f"{meta['reference']['n']}, h = {meta['reference'].get('coarse_dt', args.ref_dt):g} "
+         "(the n = 64, dt = 0.005 run has a temporal error of 2e-4 in the DC case, too large for the 1e-4 target; "
+         "see 'Accuracy of the reference'). Errors: max over time of "
          "|AR - AR_ref| (reference interpolated onto the run's step times), |final AR - ref|, max over time of "
          "|TMP_pole - ref|; drifts are max over the run of |A/A0 - 1|, |V/V0 - 1|. CPU = time.process_time of the "
          "run, compile excluded (one compiled program per (n, scheme), reused for every dt and both cases; driver "
          f"checked against jaxves.simulate: max |AR diff| {meta['check_vs_simulate']:.1e}). 'sbdf2-restart' = sbdf2 "
-         "with the multistep history dropped at each pulse switch (first step of every segment is SBDF1); it is not "
-         "an option of jaxves.simulate, this script does it by running the segments one after the other. End times: "
+         "with the multistep history dropped by this script at each pulse switch (first step of every segment is "
+         "SBDF1), run segment by segment; jaxves.integrate restarts by itself where the level jumps (commit 09b2500), "
+         "so the two agree exactly. Before that commit sbdf2 was first order here (slope 0.97 of the max AR error "
+         "for UP(t_m), first run of this script). End times: "
          + ", ".join(f"{k}: {v:g}" for k, v in meta["t_end"].items()) + ".", "",
          "## Cheapest settings for a target max |AR - AR_ref|", "",
          "| case | target | n | dt | scheme | CPU s | max AR err | final AR err | TMP err | max dA/A | max dV/V |",
@@ -431,7 +458,7 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
     L += ["", "## Accuracy of the reference", "",
           "| case | check | max AR err | final AR err | TMP err | CPU s |", "|---|---|---|---|---|---|"]
     for (label, tag), r in ref_checks.items():
-        L.append(f"| {label} | {tag} | {_e(r['ar_err'])} | {_e(r['final_ar_err'])} | {_e(r['tmp_err'])} | {r['cpu']:.1f} |")
+        L.append(f"| {label} | {tag.replace('|', chr(92) + '|')} | {_e(r['ar_err'])} | {_e(r['final_ar_err'])} | {_e(r['tmp_err'])} | {r['cpu']:.1f} |")
     L += ["", "## All runs", "",
           "| case | n | dt | scheme | steps | CPU s | max AR err | final AR err | TMP err | max dA/A | max dV/V | status |",
           "|---|---|---|---|---|---|---|---|---|---|---|---|"]
