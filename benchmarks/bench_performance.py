@@ -21,6 +21,9 @@ import sys
 
 if "--child" not in sys.argv:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy/scipy load OpenBLAS
+if "JAXVES_XLA_THREADS" not in os.environ:  # single-threaded XLA CPU, as the other benchmarks
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
 
 import jax  # noqa: E402
 
@@ -180,7 +183,8 @@ def main():
     data = dict(date=date, machine=dict(platform=platform.platform(), processor=platform.processor(),
                                         cpu_count=os.cpu_count(), load_average_at_start=load,
                                         jax=jax.__version__, blas=f"OPENBLAS_NUM_THREADS="
-                                                                   f"{os.environ.get('OPENBLAS_NUM_THREADS')}"),
+                                                                   f"{os.environ.get('OPENBLAS_NUM_THREADS')}, XLA_FLAGS='"
+                                                                   f"{os.environ.get('XLA_FLAGS', '')}'"),
                 command=command, setting_source=source, work_precision_row=wp_row, reference=ref,
                 ours=ours, seed=seed, per_step=steps_table, openblas=blas,
                 ratio_cpu_per_time=seed["cpu_per_time"] / ours["cpu_per_time"],

@@ -4,17 +4,18 @@ Cases: UP(t_m) at beta = 2 (preset up-tm, t_end 44) and DC at beta = 4.6,
 chi = 0.02 (preset conservation-beta4.6, t_end = t_m = 10.5), both from the
 stress-free start. Grid: n in {16, 24, 32, 48} x dt in {0.2, 0.1, 0.05,
 0.025, 0.0125} x scheme in {sbdf1, sbdf2}; sbdf2 also at dt = 0.00625,
-0.003125, 0.0015625 for n in {24, 32} (--ext-dts, --ext-ns); and, with
---restart-ns 32, 'sbdf2-restart': sbdf2 whose multistep history this script drops at every
+0.003125, 0.0015625 for n in {24, 32} (--ext-dts, --ext-ns); and, at n = 32
+(--restart-ns), 'sbdf2-restart': sbdf2 whose multistep history this script drops at every
 pulse switch (the first step of each segment is an SBDF1 step). Since commit
 09b2500 jaxves.integrate restarts by itself where the level jumps, so the two
 must agree exactly (a check of that restart); before it, sbdf2 was only
 first order for UP(t_m) (measured slope 0.97 of the max AR error).
 
 Reference: a Richardson extrapolation X_ref = X(h/2) + (X(h/2) - X(h))/(2^p - 1)
-of two sbdf2 runs at n = 32 (--ref-n), h = 0.00125 (--ref-dt), p = 2
-(--richardson-order; p = 1 was used while sbdf2 was first order across
-switches, and leaves 2/3 of the correction, ~1e-5 in the DC case, as error). The brief's reference (n = 64, dt = 0.005,
+of two sbdf2 runs at n = 32 (--ref-n), h = 0.00125 (--ref-dt), p = 1
+(--richardson-order): safe whether or not a first-order term is present, but
+with sbdf2 now second order it leaves 2/3 of the correction as error (1.2e-5
+in max AR for the DC case, 1.2e-6 for UP(t_m)); p = 2 removes it. The brief's reference (n = 64, dt = 0.005,
 sbdf2) is checked against it: its temporal error (2e-4 in max AR for the
 DC beta = 4.6 case) is too large for the 1e-4 target. Also reported:
 |X(h/2) - X_ref| (size of the correction) and n = 32 against n = 64 at
@@ -201,12 +202,13 @@ def main(argv=None):
     ap.add_argument("--schemes", nargs="*", default=["sbdf1", "sbdf2"])
     ap.add_argument("--ext-dts", type=float, nargs="*", default=[0.00625, 0.003125, 0.0015625])
     ap.add_argument("--ext-ns", type=int, nargs="*", default=[24, 32])
-    ap.add_argument("--restart-ns", type=int, nargs="*", default=[],
+    ap.add_argument("--restart-ns", type=int, nargs="*", default=[32],
                     help="n values for the 'sbdf2-restart' check (identical to sbdf2 since commit 09b2500)")
     ap.add_argument("--ref-n", type=int, default=32)
     ap.add_argument("--ref-dt", type=float, default=0.00125, help="Richardson from ref-dt and ref-dt/2")
-    ap.add_argument("--richardson-order", type=float, default=2.0,
-                    help="assumed order of the reference runs' error (sbdf2 with the restart at switches: 2)")
+    ap.add_argument("--richardson-order", type=float, default=1.0,
+                    help="assumed order of the reference runs' error; 1 removes a first-order term if present "
+                         "(the committed results); 2 is exact for sbdf2 since the restart at switches")
     ap.add_argument("--check-n", type=int, default=64, help="the brief's reference, checked against ours")
     ap.add_argument("--check-dt", type=float, default=0.005)
     ap.add_argument("--order-n", type=int, default=32)
