@@ -42,12 +42,14 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 BASE = dict(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1, lam=1.0, eps_r=1.0)
 TOL, WARN = 1e-2, 1e-3
 
-# name -> (physics changes, pulse factory, t_end, note)
+# name -> (physics changes, pulse factory, t_end, note[, numerics overrides])
 CASES = {
     "chi=0.001": (dict(chi=0.001), pulses.dc, 10.0, "10x softer than the seed's lower limit"),
     "chi=1": (dict(chi=1.0), pulses.dc, 5.0, "stiff membrane, bending time 1"),
     "beta=5": (dict(beta=5.0), pulses.dc, 5.0, ""),
     "beta=10": (dict(beta=10.0), pulses.dc, 5.0, ""),
+    "beta=10, dt=0.0125": (dict(beta=10.0), pulses.dc, 5.0, "the message's remedy: smaller dt", dict(dt=0.0125)),
+    "beta=10, n=48": (dict(beta=10.0), pulses.dc, 5.0, "the message's other remedy: larger n", dict(n=48)),
     "nu=0.7": (dict(nu=0.7), pulses.dc, 5.0, "strongly deflated"),
     "nu=0.99": (dict(nu=0.99), pulses.dc, 5.0, "nearly spherical"),
     "sigma_r=0.01": (dict(sigma_r=0.01), pulses.dc, 10.0, "t_m = 100.5"),
@@ -62,7 +64,8 @@ CASES = {
 
 
 def run(name, n, dt, scheme):
-    changes, pulse_fn, t_end, note = CASES[name]
+    changes, pulse_fn, t_end, note, *over = CASES[name]
+    n, dt = (over[0].get("n", n), over[0].get("dt", dt)) if over else (n, dt)
     params = {**BASE, **changes}
     physics = jaxves.Physics(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()})
     c0, w0 = time.process_time(), time.perf_counter()
@@ -125,15 +128,15 @@ def main(argv=None):
          f"Generated {date} by `{meta['command']}` on {meta['machine']} (load average at start "
          f"{load[0]:.2f}; {meta['blas']}).", "",
          f"Baseline: {', '.join(f'{k} = {v:g}' for k, v in BASE.items())}, DC field, stress-free prolate start; "
-         f"n = {args.n}, dt = {args.dt}, {args.scheme}. Each case changes one thing. Fine = ran to the end with "
+         f"n = {args.n}, dt = {args.dt}, {args.scheme} unless the table says otherwise. Each case changes one thing. Fine = ran to the end with "
          f"max |dA/A| and |dV/V| below the documented stop threshold (Numerics.max_area_drift = max_volume_drift "
          f"= {TOL:g}), or stopped with a clear Result.message. CPU includes the stress-free shape solve and any "
          "compile (cases share one compiled program per (n, dt) and viscosity-ratio path).", "",
-         "| case | note | t_end | outcome | message | sequence | AR min / final | max \\|dA/A\\| | max \\|dV/V\\| | "
-         "CPU s | fine |", "|---|---|---|---|---|---|---|---|---|---|---|"]
+         "| case | note | n, dt | t_end | outcome | message | sequence | AR min / final | max \\|dA/A\\| | max \\|dV/V\\| | "
+         "CPU s | fine |", "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         ar = f"{r['min_ar']:.3f} / {r['final_ar']:.3f}" if "min_ar" in r else ""
-        L.append(f"| {r['case']} | {r['note']} | {r['t_end']:g} | {r['outcome']} | {r['message']} | "
+        L.append(f"| {r['case']} | {r['note']} | {r['n']}, {r['dt']:g} | {r['t_end']:g} | {r['outcome']} | {r['message']} | "
                  f"{r.get('sequence', '')} | {ar} | {r.get('dA', float('nan')):.1e} | {r.get('dV', float('nan')):.1e} | "
                  f"{r['cpu']:.1f} | {'yes' if r['fine'] else 'NO'} |")
     bad = [r for r in rows if not r["fine"]]
