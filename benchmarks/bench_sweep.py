@@ -43,8 +43,10 @@ def members(count, t_end, dt, n):
     betas = rng.uniform(0.5, 4.0, count)
     widths = rng.uniform(0.0, 31.5, count)
     ps = [pulses.unipolar(float(w)) for w in widths]
-    length = int(np.ceil(t_end / dt - 1e-9)) + 2
-    sched = [sweep.member_schedule(p, t_end, dt, length) for p in ps]
+    numerics = jaxves.Numerics(n=n, dt=dt)
+    sched = [sweep.member_schedule(p, t_end, numerics) for p in ps]
+    length = max(s[2] for s in sched)
+    sched = [sweep.member_schedule(p, t_end, numerics, length) for p in ps]
     shape = jaxves.shapes.stress_free_shape(0.9, "prolate", n=n)
     physics = jaxves.Physics(nu=jnp.full(count, 0.9), chi=jnp.full(count, 0.01), beta=jnp.asarray(betas),
                              sigma_r=jnp.full(count, 0.1), lam=jnp.ones(count), eps_r=jnp.ones(count),

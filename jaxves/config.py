@@ -72,6 +72,16 @@ class Numerics(eqx.Module):
     filter_strength: exponential filter exp(-s (k/n)^36) applied to the shape each
         step (0 disables).
     max_area_drift, max_volume_drift: relative drifts that stop a run as unstable.
+    switch_start, switch_growth: graded steps at the start of every pulse
+        segment (t = 0 and each switch): the first step is switch_start * dt,
+        each next one switch_growth times larger, until they reach dt (about
+        log(1/switch_start)/log(switch_growth) = 14 steps covering 3.8 dt by
+        default; switch_start = 0 or 1: equal steps). Resolves the fast
+        transients after a switch (reversal or switch-off of a charged
+        membrane) and makes the first-order restart step small. Relative to dt,
+        so that halving dt refines the whole step sequence (clean convergence
+        orders); the ratio switch_growth stays well inside the zero-stability
+        bound 1 + sqrt(2) of variable-step BDF2.
     """
 
     n: int = eqx.field(static=True, default=32)
@@ -84,6 +94,8 @@ class Numerics(eqx.Module):
     filter_strength: float = eqx.field(static=True, default=0.0)
     max_area_drift: float = eqx.field(static=True, default=0.01)
     max_volume_drift: float = eqx.field(static=True, default=0.01)
+    switch_start: float = eqx.field(static=True, default=0.05)
+    switch_growth: float = eqx.field(static=True, default=1.25)
 
     def __check_init__(self):
         if not isinstance(self.n, int) or self.n < 8 or self.n % 4:
@@ -99,3 +111,13 @@ class Numerics(eqx.Module):
         check_range("filter_strength", self.filter_strength, 0.0, 100.0)
         check_range("max_area_drift", self.max_area_drift, 0.0, 1.0, low_open=True)
         check_range("max_volume_drift", self.max_volume_drift, 0.0, 1.0, low_open=True)
+        check_range("switch_start", self.switch_start, 0.0, 1.0)
+        check_range("switch_growth", self.switch_growth, 1.0, 2.0, low_open=True)
+
+    def ramp(self) -> tuple:
+        """Relative sizes (step / dt) of the graded first steps of every pulse segment."""
+        sizes, h = [], self.switch_start
+        while 0 < h < 1.0 - 1e-12:
+            sizes.append(h)
+            h *= self.switch_growth
+        return tuple(sizes)

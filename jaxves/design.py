@@ -167,7 +167,7 @@ class Experiment(eqx.Module):
             self.shape, physics, pulse, self.t_end, self.n_steps, self.numerics,
             steps_per_frame=self.steps_per_frame, unit_viscosity_ratio=self.unit_viscosity_ratio,
             checkpoint=self.checkpoint)
-        _, dts, _ = pulse.step_times(self.t_end, self.n_steps)
+        _, dts, _ = pulse.step_times(self.t_end, self.n_steps, self.numerics.ramp())
         n_total = scalars["t"].size
         dts = jnp.concatenate([dts, jnp.zeros(n_total - dts.shape[0])])
         flat = {k: v.reshape(-1) for k, v in scalars.items()}
@@ -188,7 +188,7 @@ def experiment(physics: Physics, pulse, t_end: float, numerics: Numerics | None 
         numerics: jaxves.Numerics (default Numerics(n=16, dt=0.1)).
         shape: initial shape (resampled to numerics.n); default the
             stress-free shape of ``branch`` at physics.nu.
-        n_steps: static steps per segment; default ``pulse.steps(t_end, dt)``,
+        n_steps: static steps per segment; default ``pulse.steps(t_end, dt, numerics.ramp())``,
             elementwise max with every pulse in ``cover`` (give the extreme
             pulses of a design range so that no segment's dt grows much
             beyond numerics.dt when switch times move).
@@ -206,11 +206,11 @@ def experiment(physics: Physics, pulse, t_end: float, numerics: Numerics | None 
     if not math.isfinite(t_end) or t_end <= 0:
         raise ValueError(f"t_end must be a finite number > 0, got {t_end!r}")
     if n_steps is None:
-        counts = np.asarray(pulse.steps(t_end, numerics.dt))
+        counts = np.asarray(pulse.steps(t_end, numerics.dt, numerics.ramp()))
         for other in cover:
             if other.n_segments != pulse.n_segments:
                 raise ValueError("experiment: every pulse in cover must have as many segments as pulse")
-            counts = np.maximum(counts, np.asarray(other.steps(t_end, numerics.dt)))
+            counts = np.maximum(counts, np.asarray(other.steps(t_end, numerics.dt, numerics.ramp())))
         n_steps = tuple(int(c) for c in counts)
     n_steps = tuple(int(c) for c in n_steps)
     if len(n_steps) != pulse.n_segments or min(n_steps) < 0 or sum(n_steps) == 0:

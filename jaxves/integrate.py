@@ -11,11 +11,17 @@ On the frozen geometry X* (Veerapaneni et al. 2009, J. Comput. Phys. 228, 7233):
 1. Charging, implicit in phi_m (linear on X*):
    (gamma phi^{n+1} - phi^)/dt = E_n,out(phi^{n+1}, e^{n+1}) - g phi^{n+1}.
 2. Maxwell traction f_E from phi^{n+1} (explicit in the shape).
-3. Stokes with bending linearised about X* (exact Jacobian J_b, so bending is
-   treated implicitly) and the tension zeta as Lagrange multiplier of
-   div_s u = 0 on X*:
-       u = M [f_b(X*) + J_b (X^{n+1} - X*) + T zeta + beta f_E],  Div u = 0,
-       u = (gamma X^{n+1} - X^)/dt.
+3. Stokes with the membrane force linearised about X* and the tension zeta as
+   Lagrange multiplier of div_s u = 0 on X*:
+       u = M [f_b(X*) + J (X^{n+1} - X*) + T(X*) zeta + beta f_E],  Div u = 0,
+       u = (gamma X^{n+1} - X^)/dt,
+   J = d/dX [f_b(X) + T(X) zeta^n] at X* (exact Jacobian by forward-mode AD):
+   bending implicit, and the curvature on which the tension acts implicit too,
+   at the previous step's tension zeta^n (the extra term is zeta^n J_T
+   (X^{n+1} - X*) = O(dt^2), so the order is kept). With the tension acting on
+   the frozen curvature only (J = J_b), the tension term is explicit in the
+   shape, and high-wavenumber modes go unstable above dt ~ 1/(zeta k): BP(t_m,
+   t_m) at n = 16 needed dt <= 0.025 (strongly tense membrane after the reversal).
 4. Nodes move with the material (Lagrangian); when the spacing becomes
    uneven (max/min of ds/dalpha - 1 above numerics.reparametrize_threshold),
    every state array is relabelled to equal arclength of X^{n+1} by spectral
@@ -50,7 +56,7 @@ STATUS_MESSAGES = {
 
 
 class State(eqx.Module):
-    """Integrator state: current and previous shapes and potentials (arrays (n+1,))."""
+    """Integrator state: current and previous shapes and potentials, current tension (arrays (n+1,))."""
 
     r: jax.Array
     z: jax.Array
@@ -58,6 +64,7 @@ class State(eqx.Module):
     r_prev: jax.Array
     z_prev: jax.Array
     phi_prev: jax.Array
+    zeta: jax.Array
     dt_prev: jax.Array
     level_prev: jax.Array
     t: jax.Array
@@ -92,7 +99,7 @@ def initial_state(shape: Shape, phi=None) -> State:
     f64 = lambda x: jnp.asarray(x, dtype=jnp.float64)  # noqa: E731
     phi = jnp.zeros_like(shape.r) if phi is None else f64(phi)
     return State(
-        r=shape.r, z=shape.z, phi=phi, r_prev=shape.r, z_prev=shape.z, phi_prev=phi,
+        r=shape.r, z=shape.z, phi=phi, r_prev=shape.r, z_prev=shape.z, phi_prev=phi, zeta=jnp.zeros_like(shape.r),
         dt_prev=f64(jnp.inf), level_prev=f64(jnp.nan), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
         status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan))
 
@@ -135,8 +142,8 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
 
     # 3. tension-constrained Stokes with linearly implicit bending
     mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio, layers.stokes_single)
-    f_bend = membrane.bending_force_flat(x_star, physics.chi)
-    jac = jax.jacfwd(membrane.bending_force_flat)(x_star, physics.chi)
+    f_bend = jnp.concatenate(membrane.bending_force(frozen, physics.chi))
+    jac = jax.jacfwd(membrane.membrane_force_flat)(x_star, physics.chi, state.zeta)
     force = f_bend + jac @ (x_hat / gamma - x_star) + physics.beta * jnp.concatenate([fe_r, fe_z])
     tension_op = membrane.tension_matrix(geo)
     div = membrane.divergence_matrix(geo)
@@ -185,7 +192,7 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     new_state = State(
         r=keep(new_shape.r, state.r), z=keep(new_shape.z, state.z), phi=keep(phi_new, state.phi),
         r_prev=keep(old_shape.r, state.r_prev), z_prev=keep(old_shape.z, state.z_prev),
-        phi_prev=keep(phi_prev_new, state.phi_prev), dt_prev=keep(jnp.asarray(dt, jnp.float64), state.dt_prev),
+        phi_prev=keep(phi_prev_new, state.phi_prev), zeta=keep(zeta, state.zeta), dt_prev=keep(jnp.asarray(dt, jnp.float64), state.dt_prev),
         level_prev=keep(jnp.asarray(level, jnp.float64), state.level_prev),
         t=keep(state.t + dt, state.t), area0=state.area0, volume0=state.volume0,
         status=jnp.where(failed_now, status, state.status).astype(jnp.int32),
@@ -224,17 +231,42 @@ def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_rati
 run_frames = eqx.filter_jit(_frame_scan)
 
 
+FRAME_FIELDS = ("r", "z", "phi", "t", "tension", "tau_n", "tau_t")
+
+
+@eqx.filter_jit
+def run_chunk(state, dts, levels, slots, buffer, physics, numerics, rule, unit_viscosity_ratio):
+    """Scan over the steps of one chunk: per-step scalars, and the fields of the
+    steps with slot >= 0 written into row ``slot`` of ``buffer`` (frames at any step)."""
+
+    def body(carry, x):
+        state, buffer = carry
+        dt, level, slot = x
+        state, out = step(state, dt, level, physics, numerics, rule, unit_viscosity_ratio)
+        values = dict(r=state.r, z=state.z, phi=state.phi, t=state.t, tension=out.tension, tau_n=out.tau_n,
+                      tau_t=out.tau_t)
+        row = jnp.maximum(slot, 0)
+        buffer = {k: buffer[k].at[row].set(jnp.where(slot >= 0, values[k], buffer[k][row])) for k in FRAME_FIELDS}
+        scalars = {k: getattr(out, k) for k in ("t", "aspect_ratio", "pole_ratio", "tmp_pole", "area", "volume",
+                                                "energy", "level")}
+        return (state, buffer), scalars
+
+    (state, buffer), scalars = jax.lax.scan(body, (state, buffer), (dts, levels, slots))
+    return state, scalars, buffer
+
+
 def trajectory(shape: Shape, physics, pulse, t_end, n_steps, numerics, *, steps_per_frame: int = 1,
                unit_viscosity_ratio: bool = True, checkpoint: bool = True):
     """Pure, jittable, vmappable and differentiable simulation (no Python-side checks).
 
-    n_steps: static tuple of steps per pulse segment (``pulse.steps(t_end, dt)``);
-    each segment uses dt = length / n_steps, so results are smooth in the switch
-    times. Returns (final State, (per-step scalars dict of arrays (frames,
+    n_steps: static tuple of steps per pulse segment
+    (``pulse.steps(t_end, numerics.dt, numerics.ramp())``); each segment is
+    split in fixed proportions (graded steps after the switch, then equal
+    steps), so results are smooth in the switch times. Returns (final State, (per-step scalars dict of arrays (frames,
     steps_per_frame), per-frame dict)). Steps past the end are padded with dt = 0
     no-ops. unit_viscosity_ratio (static) must be False unless lam == 1.
     """
-    _, dts, levels = pulse.step_times(t_end, n_steps)
+    _, dts, levels = pulse.step_times(t_end, n_steps, numerics.ramp())
     total = int(sum(n_steps))
     frames = -(-total // steps_per_frame)
     pad = frames * steps_per_frame - total
@@ -252,10 +284,11 @@ class SimulationError(RuntimeError):
         self.result = result
 
 
-def _frame_plan(n_steps_total: int, steps_per_frame: int, frames_per_chunk: int):
-    frames = -(-n_steps_total // steps_per_frame)
-    chunks = -(-frames // frames_per_chunk)
-    return frames, chunks
+def frame_steps(step_ends: np.ndarray, save_every: float) -> np.ndarray:
+    """Indices of the steps whose end is nearest to each multiple of save_every (and the last step)."""
+    targets = save_every * np.arange(1, int(np.floor(step_ends[-1] / save_every * (1 + 1e-12))) + 1)
+    idx = np.abs(step_ends[None, :] - targets[:, None]).argmin(axis=1) if targets.size else np.zeros(0, int)
+    return np.unique(np.concatenate([idx, [step_ends.size - 1]]))
 
 
 def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, throw=True,
@@ -307,16 +340,31 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
 
         warnings.warn(f"the initial shape has reduced volume {nu_shape:.4f}, physics.nu = {float(physics.nu):.4f}")
     t_end = float(t_end)
-    n_steps = pulse.steps(t_end, numerics.dt)
-    _, dts, levels = pulse.step_times(t_end, n_steps)
+    n_steps = pulse.steps(t_end, numerics.dt, numerics.ramp())
+    _, dts, levels = pulse.step_times(t_end, n_steps, numerics.ramp())
     total = int(sum(n_steps))
     save_every = t_end / 200 if save_every is None else float(save_every)
     check_range("save_every", save_every, 0.0, low_open=True)
-    steps_per_frame = max(1, int(round(save_every / (t_end / total))))
-    frames, chunks = _frame_plan(total, steps_per_frame, frames_per_chunk)
-    padded = chunks * frames_per_chunk * steps_per_frame
-    dts = jnp.concatenate([dts, jnp.zeros(padded - total)]).reshape(chunks, frames_per_chunk, steps_per_frame)
-    levels = jnp.concatenate([levels, jnp.zeros(padded - total)]).reshape(chunks, frames_per_chunk, steps_per_frame)
+    dts, levels = np.asarray(dts), np.asarray(levels)
+    # frames at the steps ending nearest to k * save_every; chunks of whole frames
+    frame_idx = frame_steps(np.cumsum(dts), save_every)
+    frames = frame_idx.size
+    chunk_frames = [frame_idx[i:i + frames_per_chunk] for i in range(0, frames, frames_per_chunk)]
+    chunk_ends = [int(c[-1]) + 1 for c in chunk_frames]
+    chunk_starts = [0] + chunk_ends[:-1]
+    chunk_len = max(e - b for b, e in zip(chunk_starts, chunk_ends))
+    chunks = len(chunk_frames)
+    slot_of_step = np.full(total, -1, dtype=np.int32)
+    for c, idx in enumerate(chunk_frames):
+        slot_of_step[idx] = np.arange(idx.size)
+
+    def chunk_inputs(c):
+        """Steps of chunk c, padded with dt = 0 no-ops to one static length (one compile)."""
+        b, e = chunk_starts[c], chunk_ends[c]
+        pad = chunk_len - (e - b)
+        return (jnp.asarray(np.concatenate([dts[b:e], np.zeros(pad)])),
+                jnp.asarray(np.concatenate([levels[b:e], np.zeros(pad)])),
+                jnp.asarray(np.concatenate([slot_of_step[b:e], np.full(pad, -1, np.int32)])))
 
     rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
     unit = physics.is_unit_viscosity_ratio()
@@ -336,7 +384,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     def assemble(status, fail_time, steps_done):
         s = {k: np.concatenate([np.ravel(c[k]) for c in scalars])[: steps_done + 1] for k in init_scalars}
         f = {k: np.concatenate([c[k] for c in frames_out]) for k in init_frame}
-        n_frames = 1 + min(frames, -(-steps_done // steps_per_frame))
+        n_frames = 1 + int(np.searchsorted(frame_idx, steps_done, side="left"))
         f = {k: v[:n_frames] for k, v in f.items()}
         message = "ok" if status == STATUS_OK else f"stopped at t = {fail_time:.6g}: {STATUS_MESSAGES[status]}"
         return diagnostics.Result(
@@ -350,11 +398,14 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     started = _time.time()
     steps_done = 0
     status = STATUS_OK
+    buffer = {k: jnp.zeros((frames_per_chunk,) + np.shape(init_frame[k]), jnp.float64) for k in init_frame}
     for c in range(chunks):
-        state, (sc, fr) = run_frames(state, dts[c], levels[c], physics, numerics, rule, unit)
-        scalars.append(jax.tree.map(np.asarray, sc))
-        frames_out.append(jax.tree.map(np.asarray, fr))
-        steps_done = min(total, (c + 1) * frames_per_chunk * steps_per_frame)
+        chunk_dts, chunk_levels, chunk_slots = chunk_inputs(c)
+        state, sc, fr = run_chunk(state, chunk_dts, chunk_levels, chunk_slots, buffer, physics, numerics, rule, unit)
+        real = chunk_ends[c] - chunk_starts[c]
+        scalars.append({k: np.asarray(v)[:real] for k, v in sc.items()})
+        frames_out.append({k: np.asarray(v)[: chunk_frames[c].size] for k, v in fr.items()})
+        steps_done = chunk_ends[c]
         status = int(state.status)
         if progress is True:
             done = float(state.t)

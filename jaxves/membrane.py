@@ -22,11 +22,14 @@ def bending_force(shape: Shape, chi):
     return magnitude * geo.n_r, magnitude * geo.n_z
 
 
-def bending_force_flat(x, chi):
-    """bending_force on the stacked coordinates x = [r, z] (for Jacobians); returns [f_r, f_z]."""
+def membrane_force_flat(x, chi, zeta):
+    """Bending plus tension force on the stacked coordinates x = [r, z] at a given
+    tension zeta (for the Jacobian d f / d x that makes both implicit in the shape)."""
     n1 = x.shape[-1] // 2
-    fr, fz = bending_force(Shape(x[:n1], x[n1:]), chi)
-    return jnp.concatenate([fr, fz])
+    shape = Shape(x[:n1], x[n1:])
+    fr, fz = bending_force(shape, chi)
+    tr, tz = tension_force(shape, zeta)
+    return jnp.concatenate([fr + tr, fz + tz])
 
 
 def tension_force(shape: Shape, zeta, geo: Geometry | None = None):

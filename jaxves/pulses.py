@@ -27,6 +27,15 @@ smooth function of the switch times (away from clipping at 0 / t_end), so
 ``n_steps`` once (e.g. from the longest pulse) and keep it fixed; segments
 that shrink to zero length then give steps with ``dt = 0``.
 
+Graded steps after a switch: ``ramp`` (static tuple of relative sizes < 1,
+e.g. ``Numerics.ramp()``) makes every segment begin with steps of
+``ramp[0] * dt, ramp[1] * dt, ...`` (scaled up slightly so that they fill a
+whole number of equal steps) before its equal steps; the equal steps keep
+their size len_i / ceil(len_i / dt) and their grid, so frames land on the
+same times with and without the ramp.  This resolves the fast transients after a switch (a field reversal
+of a charged membrane relaxes within ~0.3 time units at beta = 2) for a few
+extra steps, and stays smooth in the switch times.
+
 Switch times and levels are array leaves (differentiable); ``rise_time`` and
 ``kind`` (used by :meth:`Pulse.describe`) are static.
 """
@@ -85,6 +94,21 @@ def _as_scalar(x, name):
     if x.shape != ():
         raise ValueError(f"{name} must be a scalar, got shape {x.shape}")
     return x
+
+
+def _check_ramp(ramp) -> np.ndarray:
+    """The ramp as a numpy array; entries must be in (0, 1]."""
+    r = np.asarray(ramp, dtype=np.float64).reshape(-1)
+    if r.size and not (np.all(np.isfinite(r)) and np.all(r > 0) and np.all(r <= 1)):
+        raise ValueError(f"ramp: relative step sizes must be in (0, 1], got {r.tolist()}")
+    return r
+
+
+def _ramp_slots(ramp: np.ndarray) -> int:
+    """Whole equal steps that a ramp fills: its sizes are scaled up (by < 1 + 1/slots)
+    to sum to this integer, so the equal steps after it lie on the segment's
+    uniform grid len_i / ceil(len_i / dt) (frames and switch times stay on it)."""
+    return int(math.ceil(float(np.sum(ramp)) - 1e-9)) if ramp.size else 0
 
 
 def _fmt(x) -> str:
@@ -199,18 +223,22 @@ class Pulse(eqx.Module):
         starts, ends = _segments_impl(self.switch_times, t_end)
         return starts, ends, self.levels
 
-    def steps(self, t_end, dt) -> tuple:
+    def steps(self, t_end, dt, ramp: tuple = ()) -> tuple:
         """Static step counts per segment for a target step size dt.
 
-        n_i = max(1, ceil(len_i / dt - 1e-9)) for segments of positive length,
-        0 for zero-length ones.  Needs concrete values (raises TypeError when
-        traced)."""
+        Without ramp: n_i = max(1, ceil(len_i / dt - 1e-9)) for segments of
+        positive length, 0 for zero-length ones.  With a ramp (relative sizes
+        of the first steps, see the module docstring): the ramp steps that fit
+        in the segment plus ceil(rest / dt) equal steps.  Needs concrete values
+        (raises TypeError when traced)."""
         v = _need_concrete("steps", switch_times=self.switch_times, t_end=t_end, dt=dt)
         t_end, dt = float(v["t_end"]), float(v["dt"])
         if not math.isfinite(dt) or dt <= 0:
             raise ValueError(f"steps: dt must be a finite number in (0, inf), got {dt!r}")
         if not math.isfinite(t_end) or t_end < 0:
             raise ValueError(f"steps: t_end must be a finite number in [0, inf), got {t_end!r}")
+        ramp = _check_ramp(ramp)
+        slots = _ramp_slots(ramp)
         inner = np.clip(v["switch_times"], 0.0, t_end)
         starts = np.concatenate([[0.0], inner])
         ends = np.concatenate([inner, [t_end]])
@@ -218,15 +246,18 @@ class Pulse(eqx.Module):
         for length in ends - starts:
             if length <= 0:
                 out.append(0)
-            else:
-                out.append(max(1, int(math.ceil(length / dt - 1e-9))))
+                continue
+            uniform = max(1, int(math.ceil(length / dt - 1e-9)))
+            # the ramp replaces its `slots` equal steps by len(ramp) graded ones
+            out.append(uniform + len(ramp) - slots if uniform > slots else uniform)
         return tuple(out)
 
-    def step_times(self, t_end, n_steps):
+    def step_times(self, t_end, n_steps, ramp: tuple = ()):
         """(t_start, dt, level) per step, arrays of total length sum(n_steps).
 
-        Inside segment i the n_i steps have equal size len_i / n_i, so all
-        three arrays are smooth functions of the switch times.  With
+        Segment i is split into its n_i steps in fixed proportions (equal
+        steps, or the ramp followed by equal steps: the module docstring), so
+        all three arrays are smooth functions of the switch times.  With
         rise_time == 0 the level of a step is the segment's level; with
         rise_time > 0 it is the amplitude at the step's end time
         (t_start + dt), which lags the ramp by at most one step: use
@@ -240,6 +271,7 @@ class Pulse(eqx.Module):
             )
         if any(n < 0 for n in n_steps) or sum(n_steps) == 0:
             raise ValueError(f"step_times: n_steps must be >= 0 with a positive sum, got {n_steps}")
+        ramp = _check_ramp(ramp)
         starts, ends, levels = self.segments(t_end)
         lengths = ends - starts
         ln = _concrete_np(lengths)
@@ -250,12 +282,21 @@ class Pulse(eqx.Module):
                     f"step_times: segments {bad} have positive length {ln[bad].tolist()} but 0 steps; "
                     "use Pulse.steps(t_end, dt) or give every such segment >= 1 step"
                 )
-        # static index bookkeeping in numpy; gathers in jnp
-        counts = np.asarray(n_steps)
-        seg = np.repeat(np.arange(len(n_steps)), counts)
-        per = np.repeat(counts, counts).astype(float)
-        frac = np.concatenate([np.arange(n) for n in n_steps if n]) / per
-        return _step_times_impl(self.switch_times, starts, lengths, levels, seg, frac, per,
+        # static bookkeeping in numpy: step i of a segment starts at frac_i of its
+        # length and has a share share_i of it; gathers in jnp
+        seg, frac, share = [], [], []
+        for i, n in enumerate(n_steps):
+            if not n:
+                continue
+            m = min(len(ramp), n - 1)
+            head = ramp[:m] * (_ramp_slots(ramp[:m]) / ramp[:m].sum()) if m else ramp[:0]
+            w = np.concatenate([head, np.ones(n - m)])
+            w = w / w.sum()
+            seg.append(np.full(n, i))
+            frac.append(np.concatenate([[0.0], np.cumsum(w)[:-1]]))
+            share.append(w)
+        seg, frac, share = (np.concatenate(x) for x in (seg, frac, share))
+        return _step_times_impl(self.switch_times, starts, lengths, levels, seg, frac, share,
                                 self.rise_time)
 
     # -- plotting / diagnostics helpers ----------------------------------------
@@ -354,10 +395,10 @@ def _amplitude_impl(s, lv, t, rise_time):
 
 
 @functools.partial(jax.jit, static_argnames=("rise_time",))
-def _step_times_impl(s, starts, lengths, levels, seg, frac, per, rise_time):
+def _step_times_impl(s, starts, lengths, levels, seg, frac, share, rise_time):
     L = lengths[seg]
     t0 = starts[seg] + L * frac
-    dt = L / per
+    dt = L * share
     if rise_time > 0.0:
         lv = _amplitude_impl(s, levels, t0 + dt, rise_time)
     else:

@@ -38,8 +38,8 @@ from the longest width) would leave the long segments of short pulses with
 far larger steps than dt (UP(0) at t_end = 44 and a grid up to 31.5: 125 steps
 for the whole run) or, with the per-segment maxima, cost 70 % more steps. A
 sweep instead gives every member exactly the steps that a single run would
-take, ``pulse.steps(t_end, numerics.dt)`` (dt_i = len_i / ceil(len_i / dt)
-in each segment), laid out as per-member arrays of step sizes and levels
+take, ``pulse.steps(t_end, numerics.dt, numerics.ramp())`` (graded steps
+after each switch, then equal steps of at most dt), laid out as per-member arrays of step sizes and levels
 (:class:`StepPlan`, an array pytree that stands in for the pulse inside
 ``trajectory``) and padded at the end with dt = 0 steps, which the integrator
 treats as no-ops. All members then share one static step count (the largest
@@ -49,12 +49,8 @@ unbatched ``trajectory`` run to round-off (tests/test_sweep.py). Padding
 steps still cost a step each (the scan has a static length), so members of
 one sweep should need similar step counts.
 
-Optionally (``grading=(dt_min, growth[, hold])``, see :func:`member_schedule`)
-every switch of the field level starts with small steps that grow
-geometrically to dt, for fast transients after a switch; members then no
-longer match ``trajectory``'s uniform segment steps. (At the seed's
-parameters this does not cure the failures of BP pulses after the reversal
-at beta >= 1.5: sweeps/results/phase_summary.md.)
+Every segment starts with graded steps (``Numerics.switch_start``,
+``switch_growth``), exactly as in a single run.
 
 Batching and devices
 --------------------
@@ -179,7 +175,7 @@ class StepPlan(eqx.Module):
     dts: jax.Array
     levels: jax.Array
 
-    def step_times(self, t_end, n_steps):
+    def step_times(self, t_end, n_steps, ramp=()):
         t0 = jnp.concatenate([jnp.zeros(self.dts.shape[:-1] + (1,), self.dts.dtype),
                               jnp.cumsum(self.dts, axis=-1)[..., :-1]], axis=-1)
         return t0, self.dts, self.levels
@@ -213,66 +209,20 @@ def expand_grid(grid: dict, product: bool = True):
     return arrays, None
 
 
-def member_schedule(pulse, t_end: float, dt: float, length: int | None = None, grading=None):
+def member_schedule(pulse, t_end: float, numerics: Numerics, length: int | None = None):
     """(dts, levels, real_steps) of one member, padded with dt = 0 steps to ``length``.
 
-    grading=None: the steps of ``integrate.trajectory(..., pulse.steps(t_end, dt), ...)``,
-    segment i gets n_i = ceil(len_i / dt) steps of size len_i / n_i.
-    grading=(dt_min, growth[, hold]): every segment that starts with a change of
-    the field level (including the switch-on at t = 0) begins with steps of
-    dt_min for a time ``hold`` (default 0), then dt_min growth, dt_min growth^2,
-    ... while they are below dt, then the rest of the segment in
-    ceil(rest / dt) equal steps (the step ratio stays <= growth,
-    well inside the zero-stability bound 1 + sqrt(2) of variable-step SBDF2).
-    This resolves the fast transients after a switch (e.g. a field reversal at
-    large beta) for ~10-30 extra steps per switch.
+    The steps are those of ``integrate.trajectory(..., pulse.steps(t_end, dt,
+    ramp), ...)`` with dt and the graded steps after each switch (ramp) from
+    ``numerics`` (see ``Numerics.ramp`` and ``jaxves.pulses``).
     """
-    starts, ends, levels = (np.asarray(x, dtype=np.float64) for x in pulse.segments(t_end))
-    lengths = ends - starts
-    if grading is None:
-        counts = np.asarray(pulse.steps(t_end, dt))
-        dts = np.repeat(lengths / np.maximum(counts, 1).astype(float), counts)
-        seg = np.repeat(np.arange(len(counts)), counts)
-    else:
-        grading = tuple(float(x) for x in grading)
-        if len(grading) not in (2, 3):
-            raise ValueError(f"grading = {grading} must be (dt_min, growth) or (dt_min, growth, hold)")
-        dt_min, growth, hold = grading if len(grading) == 3 else grading + (0.0,)
-        if not (0 < dt_min <= dt and growth > 1.0 and hold >= 0):
-            raise ValueError(f"grading = {grading} needs 0 < dt_min <= dt, growth > 1 and hold >= 0")
-        pieces, seg = [], []
-        previous = 0.0
-        for i, (length_i, level) in enumerate(zip(lengths, levels)):
-            if length_i <= 0:
-                continue
-            steps = []
-            if level != previous:
-                h, used = dt_min, 0.0
-                n_hold = int(math.floor(min(hold, length_i) / dt_min * (1 + 1e-12)))
-                steps += [dt_min] * n_hold
-                used = n_hold * dt_min
-                while h < dt and used + h < length_i * (1 - 1e-12):
-                    steps.append(h)
-                    used += h
-                    h *= growth
-                rest = length_i - used
-            else:
-                rest = length_i
-            k = int(math.ceil(rest / dt - 1e-9)) if rest > 1e-14 * max(1.0, length_i) else 0
-            steps += [rest / k] * k
-            pieces.append(np.asarray(steps))
-            seg += [i] * len(steps)
-            previous = level
-        dts = np.concatenate(pieces) if pieces else np.zeros(0)
-        seg = np.asarray(seg, dtype=int)
+    ramp = numerics.ramp()
+    n_steps = pulse.steps(t_end, numerics.dt, ramp)
+    _, dts, lv = (np.asarray(x, dtype=np.float64) for x in pulse.step_times(t_end, n_steps, ramp))
     total = int(dts.size)
     length = total if length is None else int(length)
     if total > length:
         raise ValueError(f"member needs {total} steps, more than the padded length {length}")
-    if pulse.rise_time == 0.0:
-        lv = levels[seg]
-    else:  # the amplitude at the end of each step, as Pulse.step_times
-        lv = np.asarray(pulse.amplitude(jnp.asarray(np.cumsum(dts))), dtype=np.float64)
     pad = length - total
     return np.concatenate([dts, np.zeros(pad)]), np.concatenate([lv, np.zeros(pad)]), total
 
@@ -543,7 +493,7 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
               product: bool = True, shape: Shape | None = None, branch: str = "prolate",
               chunk_size: int | None = None, resume: bool = True, max_chunks: int | None = None,
               on_chunk=None, series_dt: float | None = None, batching: str = "auto", devices=None,
-              progress: bool = False, attrs: dict | None = None, grading=None):
+              progress: bool = False, attrs: dict | None = None):
     """Run every member of ``grid`` and save the per-member results to ``out_path`` (see the module docstring).
 
     Arguments:
@@ -566,9 +516,6 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
         batching: 'map' (jax.lax.map), 'vmap', or 'auto' (map on CPU, vmap otherwise).
         devices: devices of the 1-D mesh (default jax.devices()).
         progress: print a line per chunk to stderr. attrs: extra global attributes.
-        grading: None (each member's steps are exactly those of its own
-            ``trajectory`` run) or (dt_min, growth): graded steps after every
-            switch of the field (``member_schedule``).
     Returns:
         xarray.Dataset of the file (all members if it finished, else those done).
     Raises:
@@ -605,7 +552,7 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
 
     # pulses and step schedules per member
     pulse_list = [make_pulse(**{k: float(params[k][i]) for k in pulse_names}) for i in range(m)]
-    schedules = [member_schedule(p, t_end, numerics.dt, None, grading) for p in pulse_list]
+    schedules = [member_schedule(p, t_end, numerics) for p in pulse_list]
     totals = [s[2] for s in schedules]
     length = max(totals)
     dts = np.zeros((m, length))
@@ -623,7 +570,6 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
     numerics_attrs = {f.name: getattr(numerics, f.name) for f in dataclasses.fields(numerics)}
     payload = dict(format=FORMAT, params={k: v.tolist() for k, v in params.items()}, product=product,
                    physics={k: v.tolist() for k, v in base.items()}, numerics=numerics_attrs, t_end=t_end,
-                   grading=None if grading is None else [float(x) for x in grading],
                    pulses=[p.describe() for p in pulse_list],
                    schedule=hashlib.sha256(dts.tobytes() + levels.tobytes()).hexdigest(),
                    shapes=hashlib.sha256(r0.tobytes() + z0.tobytes()).hexdigest(), series=series_t.tolist())
@@ -667,7 +613,6 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "grid_names": json.dumps(names), "grid_shape": json.dumps(list(grid_shape) if grid_shape else []),
         "product": int(product), "t_end": t_end, "steps_per_member": int(length),
-        "grading": "none" if grading is None else json.dumps([float(x) for x in grading]),
         "chunk_size": int(chunk_size), "batching": batching, "n_devices": int(n_dev),
         "platform": devices[0].platform, "branch": branch if shape is None else "given shape",
         "status_messages": json.dumps({str(k): v for k, v in integrate.STATUS_MESSAGES.items()}),
@@ -859,8 +804,8 @@ def _parser():
     p.add_argument("--branch", choices=("prolate", "oblate"), default="prolate", help="stress-free initial shape")
     p.add_argument("--chunk-size", type=int, default=None, dest="chunk_size")
     p.add_argument("--batching", choices=BATCHINGS, default="auto")
-    p.add_argument("--grading", nargs="+", type=float, metavar="X",
-                   help="DT_MIN GROWTH [HOLD]: small, geometrically growing steps after every switch of the field")
+    p.add_argument("--switch-start", type=float, default=Numerics.switch_start, dest="switch_start",
+                   help="first step after every switch of the field, as a fraction of dt (graded up to dt; 0: none)")
     p.add_argument("--no-resume", action="store_true", help="start again even if --out exists")
     p.add_argument("--plot", metavar="FILE.png", help="also draw the map of the sequence and final shape")
     p.add_argument("--out", required=True, metavar="FILE.nc")
@@ -880,7 +825,7 @@ def cli_main(argv=None) -> int:
 
     try:
         physics = Physics(nu=args.nu, chi=args.chi, beta=1.0, sigma_r=args.sigma_r, lam=args.lam)
-        numerics = Numerics(n=args.n, dt=args.dt, scheme=args.scheme)
+        numerics = Numerics(n=args.n, dt=args.dt, scheme=args.scheme, switch_start=args.switch_start)
         if args.nbeta < 1 or args.nwidth < 1:
             raise ValueError("--nbeta and --nwidth must be >= 1")
         grid = {"beta": np.linspace(*args.beta_range, args.nbeta)}
@@ -894,7 +839,7 @@ def cli_main(argv=None) -> int:
             make_pulse = pulses.unipolar if args.pulse == "up" else (lambda width: pulses.bipolar(width, width))
         ds = run_sweep(physics, make_pulse, grid, args.t_end, numerics, args.out, chunk_size=args.chunk_size,
                        resume=not args.no_resume, batching=args.batching, progress=not args.quiet,
-                       attrs={"pulse_type": args.pulse}, grading=args.grading)
+                       attrs={"pulse_type": args.pulse})
     except (ValueError, TypeError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2

@@ -15,7 +15,7 @@ t_end = 44), maps over beta and w / t_m (t_m = 10.5):
 * sweeps/results/phase_summary.md and phase_summary.json: counts, timings and
   the agreement table.
 
-    python sweeps/phase_diagram.py                         # defaults: 24 x 24 per pulse, n = 16, dt = 0.1
+    python sweeps/phase_diagram.py                         # defaults: 24 x 24 per pulse, n = 24, dt = 0.1
     python sweeps/phase_diagram.py --nbeta 8 --nwidth 8 --tag _pilot --candidates 16:0.2 24:0.1
 
 Resumable: rerunning the same command continues the sweep files.
@@ -129,7 +129,7 @@ def main(argv=None):
     p.add_argument("--nwidth", type=int, default=24)
     p.add_argument("--beta-range", nargs=2, type=float, default=(0.5, 4.0))
     p.add_argument("--width-range-tm", nargs=2, type=float, default=(0.0, 3.0), help="width range in units of t_m")
-    p.add_argument("--n", type=int, default=16)
+    p.add_argument("--n", type=int, default=24)
     p.add_argument("--dt", type=float, default=0.1)
     p.add_argument("--t-end", type=float, default=44.0)
     p.add_argument("--check", type=parse_resolution, default=(32, 0.05), help="reference resolution N:DT")

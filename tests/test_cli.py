@@ -77,7 +77,11 @@ def test_run_config_writes_data_figures_and_animation(toml_run):
     assert info["complete"] and info["pulse_description"] == "BP(0.4,0.4)"
     assert info["numerics"]["n"] == 16 and info["numerics"]["dt"] == 0.05
     assert np.asarray(result.t)[-1] == pytest.approx(1.0)
-    assert np.allclose(result.frame_t, np.arange(11) * 0.1)  # frames land on the shape times
+    # frames at the step ends nearest to k * 0.1: on the shape times and wherever the equal steps are; within the
+    # graded steps after a switch (ramp over 4 steps of 0.05 after t = 0, 0.4, 0.8) at most half a step (0.025) off
+    frame_t = np.asarray(result.frame_t)
+    np.testing.assert_allclose(frame_t, np.arange(11) * 0.1, rtol=0, atol=0.025)
+    np.testing.assert_allclose(frame_t[[0, 3, 4, 7, 8, 9, 10]], [0.0, 0.3, 0.4, 0.7, 0.8, 0.9, 1.0], rtol=0, atol=1e-12)
     assert list(np.atleast_1d(info["attrs"]["shape_times"])) == [0.0, 0.4, 0.8, 1.0]
     assert not [p for p in out.iterdir() if ".tmp" in p.name]  # no temporary files left
 
@@ -139,10 +143,12 @@ def test_interrupt_leaves_a_loadable_file(tmp_path, monkeypatch, capsys):
     rc = cli.main(["run", "up-2tm", "--out", str(tmp_path), *FAST, "--name", "cut"])
     err = capsys.readouterr().err
     assert rc == 130
-    assert "interrupted at t = 0.1" in err and "jaxves plot" in err
     result, info = io.load(tmp_path / "cut.nc")
-    assert not info["complete"] and info["t_reached"] == pytest.approx(0.1)
-    assert np.asarray(result.t)[-1] == pytest.approx(0.1) and len(result.frame_t) == 2
+    # the first chunk ends with the first frame, the step end nearest to t = 0.1 (inside the graded start)
+    t_cut = float(result.frame_t[-1])
+    assert f"interrupted at t = {t_cut:.4g}" in err and "jaxves plot" in err
+    assert not info["complete"] and info["t_reached"] == pytest.approx(t_cut) and t_cut == pytest.approx(0.1, abs=0.025)
+    assert np.asarray(result.t)[-1] == pytest.approx(t_cut) and len(result.frame_t) == 2
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.nc"]  # no figures, no temporary files
     assert cli.main(["plot", str(tmp_path / "cut.nc"), "--no-animation"]) == 0  # a partial file still plots
 

@@ -49,19 +49,27 @@ def test_simulate_and_pure_trajectory_agree(start16):
     pulse = pulses.unipolar(1.0)
     res = jaxves.simulate(start16, phys, pulse, 2.0, num, save_every=0.5)
     state, (scalars, frames) = jax.jit(
-        lambda p: integrate.trajectory(start16, p, pulse, 2.0, pulse.steps(2.0, 0.05), num, steps_per_frame=10))(phys)
+        lambda p: integrate.trajectory(start16, p, pulse, 2.0, pulse.steps(2.0, 0.05, num.ramp()), num,
+                                    steps_per_frame=10))(phys)
     np.testing.assert_allclose(state.r, res.shapes[-1, 0], atol=1e-12)
-    np.testing.assert_allclose(np.ravel(scalars["aspect_ratio"]), res.aspect_ratio[1:], atol=1e-12)
+    steps = res.aspect_ratio.size - 1  # the scan pads the last frame with dt = 0 no-op steps
+    np.testing.assert_allclose(np.ravel(scalars["aspect_ratio"])[:steps], res.aspect_ratio[1:], atol=1e-12)
 
 
 @pytest.mark.parametrize("scheme,order", [("sbdf1", 1.0), ("sbdf2", 2.0)])
 def test_temporal_convergence_order(start16, scheme, order):
-    """Self-convergence of the final shape under dt -> dt/2 -> dt/4: slope within 0.3 of the nominal order."""
+    """Self-convergence of the final shape under dt -> dt/2 -> dt/4: slope within 0.3 of the nominal order.
+
+    Compared at equal arclength (geometry.resample): the nodes are relabelled
+    when their spacing becomes uneven, at times that depend on dt, so node
+    values of two runs can belong to different parametrisations of one curve.
+    """
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     finals = []
     for dt in (0.04, 0.02, 0.01):
         res = jaxves.simulate(start16, phys, pulses.dc(), 0.8, jaxves.Numerics(n=16, dt=dt, scheme=scheme), save_every=0.8)
-        finals.append(np.concatenate([res.shapes[-1, 0], res.shapes[-1, 1], res.tmp[-1]]))
+        shape, tmp = geometry.resample(jaxves.Shape(res.shapes[-1, 0], res.shapes[-1, 1]), res.tmp[-1])
+        finals.append(np.concatenate([shape.r, shape.z, tmp]))
     e1 = np.max(np.abs(finals[0] - finals[1]))
     e2 = np.max(np.abs(finals[1] - finals[2]))
     slope = np.log2(e1 / e2)

@@ -347,3 +347,54 @@ def test_step_times_errors():
 def test_module_exports():
     for name in ("dc", "unipolar", "bipolar", "two_step", "schedule", "Pulse"):
         assert hasattr(pulses, name)
+
+
+# ---------------------------------------------------------------- graded steps after switches
+def test_graded_steps_start_every_segment_small_and_fill_it():
+    from jaxves import Numerics
+
+    numerics = Numerics(n=16, dt=0.1, switch_start=0.1, switch_growth=1.2)
+    ramp = numerics.ramp()
+    # 0.1 * 1.2^k while below 1 (13 steps), relative to dt
+    np.testing.assert_allclose(np.asarray(ramp), 0.1 * 1.2 ** np.arange(13), rtol=1e-14)
+    assert ramp[-1] < 1.0 <= ramp[-1] * 1.2
+    assert Numerics(switch_start=0.0).ramp() == () == Numerics(switch_start=1.0).ramp()
+    p = bipolar(1.0, 1.5)
+    n = p.steps(4.0, 0.1, ramp)
+    t0, dt, lv = (np.asarray(x) for x in p.step_times(4.0, n, ramp))
+    np.testing.assert_allclose(np.sum(dt), 4.0, rtol=1e-14)
+    np.testing.assert_allclose(t0[1:], t0[:-1] + dt[:-1], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(lv, p.amplitude(t0 + 0.5 * dt))
+    k = 0
+    for ni, length in zip(n, (1.0, 1.5, 1.5)):
+        seg = dt[k:k + ni]
+        uniform = length / math.ceil(length / 0.1 - 1e-9)  # the equal steps keep their size and grid
+        slots = math.ceil(sum(ramp))
+        assert ni == round(length / uniform) - slots + len(ramp)
+        np.testing.assert_allclose(seg[len(ramp):], uniform, rtol=1e-12)
+        # the ramp: the relative sizes, scaled by one factor in [1, 1 + 1/slots) to fill `slots` equal steps
+        np.testing.assert_allclose(seg[:len(ramp)].sum(), slots * uniform, rtol=1e-12)
+        scale = seg[0] / (ramp[0] * uniform)
+        assert 1.0 <= scale < 1.0 + 1.0 / slots
+        np.testing.assert_allclose(seg[:len(ramp)], scale * uniform * np.asarray(ramp), rtol=1e-12)
+        k += ni
+    # step ratio bounded by the growth (zero-stability of variable-step BDF2)
+    assert np.max(dt[1:] / dt[:-1]) <= 1.2 + 1e-12
+
+
+def test_graded_steps_short_segment_and_switch_time_gradient():
+    ramp = tuple(0.05 * 1.25 ** k for k in range(14))
+    p = unipolar(0.2)  # shorter than the ramp (0.43 at dt = 0.1)
+    n = p.steps(2.0, 0.1, ramp)
+    assert n[0] == 2  # too short for the ramp: its equal steps, with the ramp's first (scaled) entries
+    _, dt, _ = p.step_times(2.0, n, ramp)
+    np.testing.assert_allclose(np.sum(np.asarray(dt)[: n[0]]), 0.2, rtol=1e-14)
+    # smooth in the switch time: d/dw sum(dt * level^2) = 1 (energy of a unit pulse of width w)
+    def field_energy(w):
+        _, dts, levels = unipolar(w).step_times(2.0, n, ramp)
+        return jnp.sum(dts * levels**2)
+
+    g = jax.grad(field_energy)(0.2)
+    np.testing.assert_allclose(float(g), 1.0, rtol=1e-12)
+    with pytest.raises(ValueError, match="ramp"):
+        p.steps(2.0, 0.1, (0.5, 1.5))

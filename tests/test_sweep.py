@@ -1,7 +1,7 @@
 """Batched sweeps (jaxves.sweep): batch == one-by-one, sharding, resume, unstable members.
 
-Small and fast: n = 16, t_end = 2, four members (UP widths 0.72 and 0.78, which
-share the step counts (8, 13), times beta = 1 and an absurd beta = 1e4 that
+Small and fast: n = 16, t_end = 2, four members (UP widths 0.72 and 0.78
+times beta = 1 and an absurd beta = 1e4 that
 blows up within a step), chunks of two so every chunk holds a good and a bad
 member. One compile each for the lax.map batch, the vmap batch, the unbatched
 reference and (in a subprocess, started first so it overlaps) the two-device run.
@@ -73,29 +73,18 @@ def test_members_and_schedule():
     np.testing.assert_array_equal(params["width"], [0.72, 0.72, 0.78, 0.78])
     np.testing.assert_array_equal(params["beta"], [1.0, 1e4, 1.0, 1e4])
     pulse = pulses.bipolar(0.3, 0.45)
-    dts, levels, real = sweep.member_schedule(pulse, T_END, 0.1, 30)
-    _, dts_ref, levels_ref = pulse.step_times(T_END, pulse.steps(T_END, 0.1))
-    assert real == len(dts_ref) == 3 + 5 + 13
-    np.testing.assert_array_equal(dts[:real], np.asarray(dts_ref))
-    np.testing.assert_array_equal(levels[:real], np.asarray(levels_ref))
-    assert np.all(dts[real:] == 0) and abs(dts.sum() - T_END) < 1e-12
+    for numerics in (jaxves.Numerics(n=16, dt=0.1, switch_start=0.0), NUMERICS):
+        dts, levels, real = sweep.member_schedule(pulse, T_END, numerics, 60)
+        ramp = numerics.ramp()
+        _, dts_ref, levels_ref = pulse.step_times(T_END, pulse.steps(T_END, 0.1, ramp), ramp)
+        assert real == len(dts_ref) == (3 + 5 + 13 if not ramp else len(dts_ref))
+        np.testing.assert_array_equal(dts[:real], np.asarray(dts_ref))
+        np.testing.assert_array_equal(levels[:real], np.asarray(levels_ref))
+        assert np.all(dts[real:] == 0) and abs(dts.sum() - T_END) < 1e-12
+    with pytest.raises(ValueError, match="padded length"):
+        sweep.member_schedule(pulse, T_END, NUMERICS, 10)
     with pytest.raises(ValueError):
         sweep.expand_grid({"beta": [1.0, 2.0], "width": [1.0]}, product=False)
-
-
-def test_graded_schedule():
-    pulse = pulses.bipolar(1.0, 1.5)
-    dts, levels, real = sweep.member_schedule(pulse, 4.0, 0.1, grading=(0.01, 1.2, 0.05))
-    assert abs(dts.sum() - 4.0) < 1e-12 and real == dts.size
-    t_end_steps = np.cumsum(dts)
-    for switch, level in ((0.0, 1.0), (1.0, -1.0), (2.5, 0.0)):  # each segment starts with hold, then growth
-        k = int(np.searchsorted(t_end_steps, switch + 1e-12, side="right")) if switch else 0
-        np.testing.assert_allclose(dts[k:k + 5], 0.01)
-        assert levels[k] == level
-    ratios = dts[1:] / dts[:-1]
-    assert ratios.max() <= 1.2 + 1e-12 and dts.max() <= 0.1 + 1e-12
-    with pytest.raises(ValueError):
-        sweep.member_schedule(pulse, 4.0, 0.1, grading=(0.2, 1.2))
 
 
 def test_batch_equals_one_by_one_and_unstable_member_is_flagged(reference):
@@ -113,8 +102,8 @@ def test_batch_equals_one_by_one_and_unstable_member_is_flagged(reference):
             continue
         assert int(ds["status"][i]) == integrate.STATUS_OK and np.isnan(float(ds["fail_time"][i]))
         pulse = pulses.unipolar(width)
-        n_steps = pulse.steps(T_END, NUMERICS.dt)
-        assert n_steps == (8, 13)
+        n_steps = pulse.steps(T_END, NUMERICS.dt, NUMERICS.ramp())
+        assert sum(n_steps) == int(ds["steps"][i])
         physics = eqx.tree_at(lambda p: p.beta, BASE, jnp.asarray(beta))
         state, (scalars, _) = run(shape, physics, pulse, T_END, n_steps, NUMERICS)
         assert int(state.status) == 0 and abs(float(state.t) - T_END) < 1e-12
