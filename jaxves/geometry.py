@@ -184,12 +184,14 @@ def _extremum(f, odd: bool, sign: float, oversample: int = 8, newton_steps: int 
     n = f.shape[-1] - 1
     fine = jnp.linspace(0.0, jnp.pi, oversample * n + 1)
     values = spectral.evaluate(f, fine, odd)
-    a = fine[jnp.argmax(sign * values)]
-    for _ in range(newton_steps):
+    def newton(_, a):
         d1 = spectral.evaluate(f, a, odd, order=1)
         d2 = spectral.evaluate(f, a, odd, order=2)
         step = jnp.where(jnp.abs(d2) > 0, d1 / jnp.where(d2 == 0, 1.0, d2), 0.0)
-        a = jnp.clip(a - jnp.clip(step, -jnp.pi / n, jnp.pi / n), 0.0, jnp.pi)
+        return jnp.clip(a - jnp.clip(step, -jnp.pi / n, jnp.pi / n), 0.0, jnp.pi)
+
+    # fori_loop rather than an unrolled loop: one compiled body (compile time)
+    a = jax.lax.fori_loop(0, newton_steps, newton, fine[jnp.argmax(sign * values)])
     return jnp.maximum(sign * spectral.evaluate(f, a, odd), jnp.max(sign * values)) * sign
 
 
@@ -219,10 +221,11 @@ def equal_arclength_angles(shape: Shape, newton_steps: int = 8):
     speed = geometry(shape).speed
     alpha0 = jnp.asarray(spectral.nodes(n))
     target = spectral.cumulative_integral(speed, jnp.pi, odd=False) * alpha0 / jnp.pi
-    a = alpha0
-    for _ in range(newton_steps):
+    def newton(_, a):
         s = spectral.cumulative_integral(speed, a, odd=False)
-        a = jnp.clip(a - (s - target) / spectral.evaluate(speed, a, odd=False), 0.0, jnp.pi)
+        return jnp.clip(a - (s - target) / spectral.evaluate(speed, a, odd=False), 0.0, jnp.pi)
+
+    a = jax.lax.fori_loop(0, newton_steps, newton, alpha0)
     return a.at[0].set(0.0).at[-1].set(jnp.pi)
 
 

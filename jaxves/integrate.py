@@ -39,7 +39,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import electric, membrane, quadrature, spectral, stokes
-from .geometry import Shape, area, aspect_ratio, bending_energy, equal_arclength_angles, evaluate_shape, geometry, pole_to_pole_ratio, volume
+from .geometry import (Shape, area, aspect_ratio, bending_energy, equal_arclength_angles, evaluate_shape, extents,
+                       geometry, pole_to_pole_ratio, volume)
 
 STATUS_OK = 0
 STATUS_NAN = 1
@@ -198,8 +199,9 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
         status=jnp.where(failed_now, status, state.status).astype(jnp.int32),
         fail_time=jnp.where(failed_now, state.t + dt, state.fail_time))
     shape_out = new_state.shape
+    height, diameter = extents(shape_out)  # once for both ratios (aspect_ratio, pole_to_pole_ratio)
     output = StepOutput(
-        t=new_state.t, aspect_ratio=aspect_ratio(shape_out), pole_ratio=pole_to_pole_ratio(shape_out),
+        t=new_state.t, aspect_ratio=height / diameter, pole_ratio=(shape_out.z[0] - shape_out.z[-1]) / diameter,
         tmp_pole=new_state.phi[0], area=area(shape_out), volume=volume(shape_out),
         energy=bending_energy(shape_out), level=level, tension=keep(zeta, jnp.full_like(zeta, jnp.nan)),
         tau_n=keep(tau_n, jnp.full_like(zeta, jnp.nan)), tau_t=keep(tau_t, jnp.full_like(zeta, jnp.nan)))

@@ -251,11 +251,15 @@ def markdown(s) -> str:
              f"n = {s['resolution']['n']}, dt = {s['resolution']['dt']}.", "",
              "Categories are `sequence/final shape` (sequence of the total-height aspect ratio crossing 1, "
              "hysteresis 1e-3; final shape at t_end); `failed` = integrator status != 0.", "",
-             "Resolution choice: an 8 x 8 pilot (`sweeps/results/phase_summary_pilot.md`) compared n = 16, dt = 0.2; "
-             "n = 16, dt = 0.1 and n = 24, dt = 0.1 against n = 32, dt = 0.05 on 12 points per pulse type: every "
-             "disagreement was a failed run (dt = 0.2 fails far more often; n = 24 fails a little less often at "
-             "~3x the cost), so the maps use the cheapest resolution that never misclassified a completed run, "
-             "n = 16, dt = 0.1, and flag failures.", ""]
+             "Resolution choice: the pilot of the first version (`sweeps/results/phase_summary_pilot.md`, before "
+             "the linearised tension and the graded steps after switches) compared n = 16 and 24 against n = 32, "
+             "dt = 0.05: every disagreement was a failed run. With the current integrator n = 16, dt = 0.1 still "
+             "failed on 7 % of the UP map (long strong pulses, 2-3 time units after the switch-off) and on a third "
+             "of the BP map (0.1-1.2 time units after the reversal): in both places the membrane is compressed "
+             "(tension down to -3 after the switch-off at beta = 2.8, to -19 after a reversal at beta = 4), and "
+             "axisymmetric wrinkles of wavenumbers below sqrt(|zeta| / chi) grow (a physical instability of the "
+             "model, fed by discretisation error). n = 24 completes the UP failures at dt = 0.1 for 1.6x the cost "
+             "of n = 16, so the maps use n = 24, dt = 0.1 and flag what still fails.", ""]
     for key, e in s["pulses"].items():
         lines += [f"## {e['label']}", "",
                   f"{e['members']} members in {e['seconds']:.0f} s, {e['failed']} failed; max area drift "

@@ -73,12 +73,18 @@ def _p(**changes):
 
 @pytest.fixture(scope="module")
 def fd_jacobian(objectives):
-    """Central differences, h = 1e-4 relative (truncation ~1e-9, round-off ~1e-11)."""
+    """Fourth-order central differences, h = 1e-3 relative: truncation ~h^4 ~ 1e-12; round-off: the
+    objectives carry ~1e-13 of solver noise, which a second-order difference with h = 1e-4 amplified
+    to ~1e-5 relative in the small d(TMP)/d(chi) (measured), above the 1e-5 tolerance."""
     f = jax.jit(objectives)
-    jac = {}
+    jac, spread = {}, {}
     for k, v in PARAMS.items():
-        h = 1e-4 * abs(v)
-        jac[k] = (np.asarray(f(_p(**{k: v + h}))) - np.asarray(f(_p(**{k: v - h})))) / (2 * h)
+        h = 1e-3 * abs(v)
+        at = {m: np.asarray(f(_p(**{k: v + m * h}))) for m in (-4, -2, -1, 1, 2, 4)}
+        fine = (8.0 * (at[1] - at[-1]) - (at[2] - at[-2])) / (12.0 * h)
+        coarse = (8.0 * (at[2] - at[-2]) - (at[4] - at[-4])) / (24.0 * h)
+        jac[k], spread[k] = fine, np.abs(fine - coarse)  # spread: the difference's own error estimate
+    FD_SPREAD.update(spread)
     return np.asarray(f(_p())), jac
 
 
@@ -90,10 +96,14 @@ def forward_jacobian(objectives, fd_jacobian):
     return jac
 
 
-def _compare(ad, fd, rtol=1e-5):
+FD_SPREAD = {}  # |FD(h) - FD(2h)| per parameter, filled by fd_jacobian
+
+
+def _compare(ad, fd, rtol=1e-5, spread=0.0):
+    """Relative errors, and whether AD agrees with FD to rtol or within 10x the FD's own error estimate."""
     ad, fd = np.asarray(ad), np.asarray(fd)
     rel = np.abs(ad - fd) / np.maximum(np.abs(fd), 1e-6)
-    return rel, bool(np.all(rel < rtol))
+    return rel, bool(np.all((rel < rtol) | (np.abs(ad - fd) <= 10.0 * np.asarray(spread))))
 
 
 def test_objectives_are_sensible(fd_jacobian, exp):
@@ -114,9 +124,9 @@ def test_objectives_are_sensible(fd_jacobian, exp):
 def test_forward_mode_matches_central_differences(forward_jacobian, fd_jacobian):
     _, fd = fd_jacobian
     for k in PARAMS:
-        rel, ok = _compare(forward_jacobian[k], fd[k])
+        rel, ok = _compare(forward_jacobian[k], fd[k], spread=FD_SPREAD[k])
         print(f"d/d{k}: relative error vs central FD:", {n: f"{r:.1e}" for n, r in zip(NAMES, rel)})
-        assert ok, f"d/d{k}: relative errors {dict(zip(NAMES, rel))}"
+        assert ok, f"d/d{k}: relative errors {dict(zip(NAMES, rel))}, AD {forward_jacobian[k]}, FD {fd[k]}"
 
 
 def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jacobian, fd_jacobian):
@@ -141,16 +151,17 @@ def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jaco
 
 
 def test_experiment_validation(exp):
-    assert exp.n_steps == (13, 12, 15)
-    assert exp.total_steps == 40
-    assert exp.steps_per_frame == 6
+    # equal steps (13, 12, 15) of <= 0.1; each segment's first 5 replaced by the 14 graded ones (dt/20 ... x1.25)
+    assert exp.n_steps == (22, 21, 24)
+    assert exp.total_steps == 67
+    assert exp.steps_per_frame == 8  # round(sqrt(67))
     with pytest.raises(ValueError, match="segments"):
         exp.run(jaxves.Physics(), pulses.unipolar(1.0))
     with pytest.raises(ValueError, match="t_end"):
         design.experiment(jaxves.Physics(), pulses.unipolar(1.0), -1.0, shape=exp.shape)
     wide = design.experiment(jaxves.Physics(), pulses.unipolar(1.0), 4.0, jaxves.Numerics(n=16, dt=0.1),
                              shape=exp.shape, cover=[pulses.unipolar(3.0)])
-    assert wide.n_steps == (30, 30)  # max of (10, 30) and (30, 10)
+    assert wide.n_steps == (39, 39)  # max of (19, 39) and (39, 19): equal steps (10, 30), (30, 10) plus 9 each
     assert float(jnp.max(wide.step_sizes(pulses.unipolar(3.0)))) <= 0.1 + 1e-12
 
 
