@@ -17,6 +17,8 @@ K = k1 k2. At the poles k2 -> k1 and Lap_s f -> 2 f_ss.
 """
 from __future__ import annotations
 
+import functools
+
 import equinox as eqx
 import jax
 import jax.numpy as jnp
@@ -195,6 +197,7 @@ def _extremum(f, odd: bool, sign: float, oversample: int = 8, newton_steps: int 
     return jnp.maximum(sign * spectral.evaluate(f, a, odd), jnp.max(sign * values)) * sign
 
 
+@jax.jit  # compiled once: eager calls would re-trace the Newton fori_loops every time
 def extents(shape: Shape):
     """(max z - min z, 2 max r) of the continuous curve."""
     height = _extremum(shape.z, False, 1.0) - _extremum(shape.z, False, -1.0)
@@ -215,6 +218,7 @@ def pole_to_pole_ratio(shape: Shape):
     return (shape.z[0] - shape.z[-1]) / extents(shape)[1]
 
 
+@functools.partial(jax.jit, static_argnames="newton_steps")
 def equal_arclength_angles(shape: Shape, newton_steps: int = 8):
     """Parameter angles alpha*_j at which the arclength is j L / n (Newton on s(alpha))."""
     n = shape.n
