@@ -208,6 +208,9 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     return new_state, output
 
 
+SCALAR_FIELDS = ("t", "aspect_ratio", "pole_ratio", "tmp_pole", "area", "volume", "energy", "level")
+
+
 def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_ratio, checkpoint=False):
     """Scan over frames (outer) of steps (inner): per-step scalars, per-frame fields.
 
@@ -222,7 +225,7 @@ def _frame_scan(state, dts, levels, physics, numerics, rule, unit_viscosity_rati
         carry, out = jax.lax.scan(inner, carry, xs)
         frame = dict(r=carry.r, z=carry.z, phi=carry.phi, t=carry.t,
                      tension=out.tension[-1], tau_n=out.tau_n[-1], tau_t=out.tau_t[-1])
-        scalars = {k: getattr(out, k) for k in ("t", "aspect_ratio", "pole_ratio", "tmp_pole", "area", "volume", "energy", "level")}
+        scalars = {k: getattr(out, k) for k in SCALAR_FIELDS}
         return carry, (scalars, frame)
 
     if checkpoint:
@@ -249,8 +252,7 @@ def run_chunk(state, dts, levels, slots, buffer, physics, numerics, rule, unit_v
                       tau_t=out.tau_t)
         row = jnp.maximum(slot, 0)
         buffer = {k: buffer[k].at[row].set(jnp.where(slot >= 0, values[k], buffer[k][row])) for k in FRAME_FIELDS}
-        scalars = {k: getattr(out, k) for k in ("t", "aspect_ratio", "pole_ratio", "tmp_pole", "area", "volume",
-                                                "energy", "level")}
+        scalars = {k: getattr(out, k) for k in SCALAR_FIELDS}
         return (state, buffer), scalars
 
     (state, buffer), scalars = jax.lax.scan(body, (state, buffer), (dts, levels, slots))
