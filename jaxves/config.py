@@ -11,6 +11,7 @@ import jax.numpy as jnp
 from ._checks import check_range, is_concrete
 
 SCHEMES = ("sbdf1", "sbdf2")
+SYMMETRIES = ("auto", "mirror", "none")
 
 
 class Physics(eqx.Module):
@@ -72,6 +73,14 @@ class Numerics(eqx.Module):
     filter_strength: exponential filter exp(-s (k/n)^36) applied to the shape each
         step (0 disables).
     max_area_drift, max_volume_drift: relative drifts that stop a run as unstable.
+    symmetry: 'mirror' uses the up-down mirror symmetry of the case (shape
+        symmetric about z = 0; the uniform axial field keeps it): kernel rows are
+        evaluated for the upper half of the targets only, the rest mirrored
+        (jaxves.quadrature), and the state is symmetrised each step; about 1.4x
+        faster per step. 'none': the general path. 'auto' (default): the entry
+        points (simulate, sweeps, pulse design) choose 'mirror' when the initial
+        shape is symmetric to 1e-10 and 'none' otherwise; the pure functions
+        (integrate.step, trajectory) read 'auto' as 'none'.
     switch_start, switch_growth: graded steps at the start of every pulse
         segment (t = 0 and each switch): the first step is switch_start * dt,
         each next one switch_growth times larger, until they reach dt (about
@@ -96,6 +105,7 @@ class Numerics(eqx.Module):
     max_volume_drift: float = eqx.field(static=True, default=0.01)
     switch_start: float = eqx.field(static=True, default=0.05)
     switch_growth: float = eqx.field(static=True, default=1.25)
+    symmetry: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
         if not isinstance(self.n, int) or self.n < 8 or self.n % 4:
@@ -113,6 +123,13 @@ class Numerics(eqx.Module):
         check_range("max_volume_drift", self.max_volume_drift, 0.0, 1.0, low_open=True)
         check_range("switch_start", self.switch_start, 0.0, 1.0)
         check_range("switch_growth", self.switch_growth, 1.0, 2.0, low_open=True)
+        if self.symmetry not in SYMMETRIES:
+            raise ValueError(f"symmetry = {self.symmetry!r} is not one of {SYMMETRIES}")
+
+    @property
+    def mirror(self) -> bool:
+        """True when the mirror-symmetric fast path is on (symmetry == 'mirror')."""
+        return self.symmetry == "mirror"
 
     def ramp(self) -> tuple:
         """Relative sizes (step / dt) of the graded first steps of every pulse segment."""

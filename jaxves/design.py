@@ -226,6 +226,7 @@ def experiment(physics: Physics, pulse, t_end: float, numerics: Numerics | None 
 
         shape = stress_free_shape(float(physics.nu), branch, n=max(numerics.n, 32))
     shape = with_resolution(shape, numerics.n)
+    numerics = integrate.resolve_symmetry(shape, numerics)
     if unit_viscosity_ratio is None:
         unit_viscosity_ratio = physics.is_unit_viscosity_ratio()
     return Experiment(shape=shape, numerics=numerics, t_end=t_end, n_steps=n_steps,

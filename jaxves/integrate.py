@@ -105,6 +105,23 @@ def initial_state(shape: Shape, phi=None) -> State:
         status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan))
 
 
+def resolve_symmetry(shapes, numerics):
+    """Numerics with symmetry 'auto' replaced by 'mirror' when every initial shape is
+    symmetric about z = 0 (to 1e-10), else 'none'; rejects 'mirror' for an asymmetric shape."""
+    import dataclasses
+
+    from .geometry import is_symmetric
+
+    shapes = [shapes] if isinstance(shapes, Shape) else list(shapes)
+    if numerics.symmetry == "none":
+        return numerics
+    symmetric = all(is_symmetric(s) for s in shapes)
+    if numerics.symmetry == "mirror" and not symmetric:
+        raise ValueError("numerics.symmetry = 'mirror' needs initial shapes symmetric about z = 0 "
+                         "(r(pi - alpha) = r(alpha), z(pi - alpha) = -z(alpha)); use 'auto' or 'none'")
+    return dataclasses.replace(numerics, symmetry="mirror" if symmetric else "none")
+
+
 def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit_viscosity_ratio: bool):
     """Advance one step of length dt with field amplitude ``level``; returns (state, output)."""
     n1 = state.r.shape[-1]
@@ -125,7 +142,7 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     # 1-2. implicit charging and the Maxwell traction on the frozen shape
     #    (skipped, through lax.cond, while the field is off and the membrane is discharged:
     #    then phi_m stays 0 and there is no electric stress)
-    layers = quadrature.layer_operators(rule, frozen)
+    layers = quadrature.layer_operators(rule, frozen, mirror=numerics.mirror)
 
     def charge(_):
         op = electric.operator(frozen, physics, rule, geo, layers)
@@ -142,7 +159,7 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     fe_r, fe_z = electric.traction(tau_n, tau_t, geo)
 
     # 3. tension-constrained Stokes with linearly implicit bending
-    mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio, layers.stokes_single)
+    mob = stokes.mobility(frozen, physics, rule, unit_viscosity_ratio, layers.stokes_single, mirror=numerics.mirror)
     f_bend = jnp.concatenate(membrane.bending_force(frozen, physics.chi))
     jac = jax.jacfwd(membrane.membrane_force_flat)(x_star, physics.chi, state.zeta)
     force = f_bend + jac @ (x_hat / gamma - x_star) + physics.beta * jnp.concatenate([fe_r, fe_z])
@@ -176,6 +193,10 @@ def step(state: State, dt, level, physics, numerics, rule: quadrature.Rule, unit
     if numerics.filter_strength > 0:
         new_shape = Shape(spectral.lowpass(new_shape.r, True, numerics.filter_strength),
                           spectral.lowpass(new_shape.z, False, numerics.filter_strength))
+
+    if numerics.mirror:  # remove the round-off asymmetry of the solves (r, zeta even and z, phi_m odd about z = 0)
+        new_shape = Shape(0.5 * (new_shape.r + new_shape.r[::-1]), 0.5 * (new_shape.z - new_shape.z[::-1]))
+        phi_new, zeta = 0.5 * (phi_new - phi_new[::-1]), 0.5 * (zeta + zeta[::-1])
 
     a_new, v_new = area(new_shape), volume(new_shape)
     interior_r = new_shape.r[1:-1]
@@ -338,6 +359,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     if not isinstance(shape, Shape):
         raise TypeError("shape must be a jaxves.Shape (e.g. jaxves.stress_free_shape(nu))")
     shape = with_resolution(shape, numerics.n)
+    numerics = resolve_symmetry(shape, numerics)
     nu_shape = float(reduced_volume(shape))
     if abs(nu_shape - float(physics.nu)) > 1e-3:
         import warnings
@@ -397,7 +419,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
             frame_t=f["t"], shapes=np.stack([f["r"], f["z"]], axis=1), tmp=f["phi"], tension=f["tension"],
             tau_n=f["tau_n"], tau_t=f["tau_t"], status=int(status), fail_time=float(fail_time), message=message,
             metadata=dict(pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
-                          steps=total))
+                          symmetry=numerics.symmetry, steps=total))
 
     started = _time.time()
     steps_done = 0

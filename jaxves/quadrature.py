@@ -16,6 +16,14 @@ integrated by product quadrature: Gauss-Legendre weights are replaced by
 exact weights for int l_q(alpha) ln|alpha - alpha0| d alpha (l_q the Lagrange
 basis of the panel), computed once in numpy. The correction matrix depends
 only on the grid, not on the shape, so it is built once per resolution.
+
+Mirror-symmetric fast path (``mirror=True``): for a shape symmetric about
+z = 0 (r(pi - alpha) = r(alpha), z(pi - alpha) = -z(alpha)) the panels and
+the quadrature points are symmetric too, so an operator A on node values obeys
+A_ab[n - i, j] = s_a s_b A_ab[i, n - j] with s = +1 for scalars and r
+components and s = -1 for z components. Only the rows of the upper half of
+the targets (i <= n/2) are evaluated; the others are their mirror images.
+This halves the kernel evaluations, the largest cost of a time step.
 """
 from __future__ import annotations
 
@@ -136,49 +144,70 @@ def sources(q: Rule, shape: Shape) -> Sources:
     return Sources(r=r, z=z, n_r=-dz / speed, n_z=dr / speed, jacobian=r * speed)
 
 
+def _targets(shape: Shape, mirror: bool):
+    """Target coordinates as columns: all nodes, or the upper half i <= n/2 (mirror)."""
+    rows = shape.n // 2 + 1 if mirror else shape.n + 1
+    return shape.r[:rows, None], shape.z[:rows, None]
+
+
+def _mirror_rows(top, sign: float):
+    """Complete an (n/2 + 1, n + 1) upper block by A[n - i, j] = sign * A[i, n - j]."""
+    if top.shape[0] == top.shape[1]:
+        return top
+    return jnp.concatenate([top, sign * top[:-1][::-1, ::-1]], axis=0)
+
+
 def _weights(q: Rule, src: Sources, value, logc):
-    """Quadrature weights W[i, q(, a, b)] of int k f r s' d alpha with the log correction."""
+    """Quadrature weights W[i, q(, a, b)] of int k f r s' d alpha with the log correction
+    (i runs over the targets given to the kernel: all nodes or the upper half)."""
     extra = (None,) * (value.ndim - 2)
     w = q.weight[(None, slice(None)) + extra]
-    corr = q.log_correction[(slice(None), slice(None)) + extra]
+    corr = q.log_correction[(slice(None, value.shape[0]), slice(None)) + extra]
     jac = src.jacobian[(None, slice(None)) + extra]
     return (w * value - 2.0 * corr * logc) * jac
 
 
-def laplace_single(q: Rule, shape: Shape, src: Sources | None = None):
-    """S[f](x_i) = int f G dA, G = 1/(4 pi |x - x_i|): matrix on even node fields, (n+1, n+1)."""
-    src = sources(q, shape) if src is None else src
-    value, logc = kernels.laplace_single(src.r[None, :], src.z[None, :], shape.r[:, None], shape.z[:, None])
-    return _weights(q, src, value, logc) @ q.to_even
-
-
-def laplace_double(q: Rule, shape: Shape, src: Sources | None = None):
-    """D[f](x_i) = int f dG/dn dA (direct value; the jump is -1/2 inside, +1/2 outside): (n+1, n+1)."""
-    src = sources(q, shape) if src is None else src
-    value, logc = kernels.laplace_double(
-        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], shape.r[:, None], shape.z[:, None])
-    return _weights(q, src, value, logc) @ q.to_even
+def _scalar_operator(q: Rule, weights):
+    """(n+1, n+1) matrix on even node fields from W[i, q] (mirrored if W has the upper rows only)."""
+    return _mirror_rows(weights @ q.to_even, 1.0)
 
 
 def _vector_operator(q: Rule, weights):
-    """Assemble a (2(n+1), 2(n+1)) block matrix [[rr, rz], [zr, zz]] from W[i, q, a, b]."""
+    """Assemble a (2(n+1), 2(n+1)) block matrix [[rr, rz], [zr, zz]] from W[i, q, a, b]
+    (mirrored block by block, sign -1 for rz and zr, if W has the upper rows only)."""
     interp = (q.to_odd, q.to_even)
-    rows = [jnp.concatenate([weights[:, :, a, b] @ interp[b] for b in range(2)], axis=1) for a in range(2)]
+    rows = [jnp.concatenate([_mirror_rows(weights[:, :, a, b] @ interp[b], 1.0 if a == b else -1.0)
+                             for b in range(2)], axis=1) for a in range(2)]
     return jnp.concatenate(rows, axis=0)
 
 
-def stokes_single(q: Rule, shape: Shape, src: Sources | None = None):
+def laplace_single(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
+    """S[f](x_i) = int f G dA, G = 1/(4 pi |x - x_i|): matrix on even node fields, (n+1, n+1)."""
+    src = sources(q, shape) if src is None else src
+    value, logc = kernels.laplace_single(src.r[None, :], src.z[None, :], *_targets(shape, mirror))
+    return _scalar_operator(q, _weights(q, src, value, logc))
+
+
+def laplace_double(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
+    """D[f](x_i) = int f dG/dn dA (direct value; the jump is -1/2 inside, +1/2 outside): (n+1, n+1)."""
+    src = sources(q, shape) if src is None else src
+    value, logc = kernels.laplace_double(
+        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], *_targets(shape, mirror))
+    return _scalar_operator(q, _weights(q, src, value, logc))
+
+
+def stokes_single(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
     """int G . f dA with the Oseen tensor G_ij = d_ij/rho + x_i x_j/rho^3 on (f_r, f_z) -> (u_r, u_z)."""
     src = sources(q, shape) if src is None else src
-    value, logc = kernels.stokes_single(src.r[None, :], src.z[None, :], shape.r[:, None], shape.z[:, None])
+    value, logc = kernels.stokes_single(src.r[None, :], src.z[None, :], *_targets(shape, mirror))
     return _vector_operator(q, _weights(q, src, value, logc))
 
 
-def stokes_double(q: Rule, shape: Shape, src: Sources | None = None):
+def stokes_double(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
     """int u_j T_ijk n_k dA with T_ijk = -6 x_i x_j x_k / rho^5 (direct value) on (u_r, u_z)."""
     src = sources(q, shape) if src is None else src
     value, logc = kernels.stokes_double(
-        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], shape.r[:, None], shape.z[:, None])
+        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], *_targets(shape, mirror))
     return _vector_operator(q, _weights(q, src, value, logc))
 
 
@@ -190,12 +219,13 @@ class LayerOperators(eqx.Module):
     stokes_single: jax.Array  # (2(n+1), 2(n+1))
 
 
-def layer_operators(q: Rule, shape: Shape, src: Sources | None = None) -> LayerOperators:
-    """The three operators a time step needs, from one kernel evaluation per point pair."""
+def layer_operators(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False) -> LayerOperators:
+    """The three operators a time step needs, from one kernel evaluation per point pair
+    (mirror: the shape is symmetric about z = 0; half the pairs, see the module docstring)."""
     src = sources(q, shape) if src is None else src
     (ls, ls_log), (ld, ld_log), (st, st_log) = kernels.single_layer_set(
-        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], shape.r[:, None], shape.z[:, None])
+        src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], *_targets(shape, mirror))
     return LayerOperators(
-        laplace_single=_weights(q, src, ls, ls_log) @ q.to_even,
-        laplace_double=_weights(q, src, ld, ld_log) @ q.to_even,
+        laplace_single=_scalar_operator(q, _weights(q, src, ls, ls_log)),
+        laplace_double=_scalar_operator(q, _weights(q, src, ld, ld_log)),
         stokes_single=_vector_operator(q, _weights(q, src, st, st_log)))

@@ -18,18 +18,20 @@ from ._checks import check_float_array
 from .geometry import Shape
 
 
-def mobility(shape: Shape, physics, rule: quadrature.Rule, unit_viscosity_ratio: bool, single_layer=None):
+def mobility(shape: Shape, physics, rule: quadrature.Rule, unit_viscosity_ratio: bool, single_layer=None,
+             mirror: bool = False):
     """Matrix M (2(n+1), 2(n+1)) with [u_r; u_z] = M [f_r; f_z].
 
     unit_viscosity_ratio (static) skips the double layer when lam == 1;
-    single_layer: an already assembled Stokes single-layer matrix (optional).
+    single_layer: an already assembled Stokes single-layer matrix (optional);
+    mirror (static): the shape is symmetric about z = 0 (half the kernel rows).
     """
     src = quadrature.sources(rule, shape)
-    single = quadrature.stokes_single(rule, shape, src) if single_layer is None else single_layer
+    single = quadrature.stokes_single(rule, shape, src, mirror) if single_layer is None else single_layer
     single = single / (4.0 * jnp.pi * (1.0 + physics.lam))
     if unit_viscosity_ratio:
         return single
-    double = quadrature.stokes_double(rule, shape, src) * (1.0 - physics.lam) / (4.0 * jnp.pi * (1.0 + physics.lam))
+    double = quadrature.stokes_double(rule, shape, src, mirror) * (1.0 - physics.lam) / (4.0 * jnp.pi * (1.0 + physics.lam))
     return jnp.linalg.solve(jnp.eye(single.shape[0]) - double, single)
 
 

@@ -563,6 +563,9 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
 
     # initial shapes per member
     r0, z0, init = _initial_shapes(shape, branch, base["nu"], numerics.n)
+    distinct = np.unique(np.concatenate([r0, z0], axis=1), axis=0)
+    numerics = integrate.resolve_symmetry(
+        [Shape(row[: numerics.n + 1], row[numerics.n + 1:]) for row in distinct], numerics)
 
     series_dt = t_end / 176.0 if series_dt is None else float(series_dt)
     series_t = np.linspace(0.0, t_end, int(round(t_end / series_dt)) + 1)

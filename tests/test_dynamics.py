@@ -116,3 +116,28 @@ def test_field_free_shortcut_matches_general_path(start16):
     np.testing.assert_allclose(skipped.r, general.r, atol=1e-14)
     np.testing.assert_allclose(skipped.z, general.z, atol=1e-14)
     assert float(jnp.max(jnp.abs(general.phi))) < 1e-140
+
+
+def test_mirror_symmetric_path_matches_general_path(start16):
+    """symmetry='mirror' (half the kernel rows, symmetrised state) reproduces the general path through a
+    reversal and switch-off; 'auto' picks it for a symmetric start and not for a shifted one."""
+    phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
+    pulse = pulses.bipolar(3.0, 3.0)
+    runs = {sym: jaxves.simulate(start16, phys, pulse, 8.0, jaxves.Numerics(n=16, dt=0.1, symmetry=sym))
+            for sym in ("none", "mirror")}
+    general, mirror = runs["none"], runs["mirror"]
+    assert general.metadata["symmetry"] == "none" and mirror.metadata["symmetry"] == "mirror"
+    # round-off of the two paths (~1e-13 measured) amplified over 120 steps, far below any physical change
+    np.testing.assert_allclose(mirror.aspect_ratio, general.aspect_ratio, atol=1e-10)
+    np.testing.assert_allclose(mirror.shapes, general.shapes, atol=1e-10)
+    np.testing.assert_allclose(mirror.tmp, general.tmp, atol=1e-10)
+    assert np.max(np.abs(mirror.shapes[1:, 1] + mirror.shapes[1:, 1, ::-1])) == 0.0  # z exactly odd after a step
+
+    shifted = geometry.Shape(start16.r, start16.z + 0.05)
+    num = jaxves.Numerics(n=16, dt=0.1)
+    assert integrate.resolve_symmetry(start16, num).symmetry == "mirror"
+    assert integrate.resolve_symmetry(shifted, num).symmetry == "none"
+    with pytest.raises(ValueError, match="symmetry = 'mirror'"):
+        jaxves.simulate(shifted, phys, pulse, 8.0, jaxves.Numerics(n=16, dt=0.1, symmetry="mirror"))
+    with pytest.raises(ValueError, match="symmetry"):
+        jaxves.Numerics(symmetry="up-down")

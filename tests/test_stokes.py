@@ -64,3 +64,28 @@ def test_hadamard_rybczynski_drop(lam):
     ur, uz = stokes.velocity(s, (s.z * geo.n_r, s.z * geo.n_z), phys)
     U = 2 * (1 + lam) / (3 * (2 + 3 * lam))
     np.testing.assert_allclose(ur * geo.n_r + uz * geo.n_z, U * s.z, atol=1e-12)
+
+
+@pytest.mark.parametrize("n", [16, 24])
+def test_mirror_symmetric_operators_match_general_path(n):
+    """Upper-half kernel rows plus mirroring reproduce every full operator on an up-down symmetric shape.
+
+    Tolerance: the single layers agree to ~1e-14 of their largest entry; the
+    double layers, whose entries next to the target are differences of
+    O(1/m1) terms, to ~1e-12 (measured 1.1e-12 and 2.7e-12 at n = 16), so
+    1e-10 bounds round-off and would catch any sign or index error (O(1)).
+    """
+    from jaxves.shapes import stress_free_shape
+
+    shape = geometry.with_resolution(stress_free_shape(0.9, "prolate", n=32), n)
+    assert geometry.is_symmetric(shape)
+    q = quadrature.rule(n)
+    full, half = quadrature.layer_operators(q, shape), quadrature.layer_operators(q, shape, mirror=True)
+    for name, tol in (("laplace_single", 1e-13), ("laplace_double", 1e-10), ("stokes_single", 1e-13)):
+        a, b = getattr(full, name), getattr(half, name)
+        assert float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(a))) < tol, name
+    a, b = quadrature.stokes_double(q, shape), quadrature.stokes_double(q, shape, mirror=True)
+    assert float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(a))) < 1e-10
+    phys = jaxves.Physics(lam=5.0)
+    a, b = stokes.mobility(shape, phys, q, False), stokes.mobility(shape, phys, q, False, mirror=True)
+    assert float(jnp.max(jnp.abs(a - b)) / jnp.max(jnp.abs(a))) < 1e-10
