@@ -16,6 +16,9 @@ step is timed the same way. Compile time is the CPU time of
   relabel         equal-arclength angles (Newton) and spectral resampling
   diagnostics     aspect ratio, pole-to-pole ratio, area, volume, energy
 
+and, for the mirror-symmetric fast path (Numerics.symmetry = 'mirror'), the
+kernels stage and the full step again (upper-half kernel rows, mirrored).
+
     python benchmarks/profile_step.py            # n = 16, 32, 64 -> benchmarks/results/profile_step.md/.json
 """
 from __future__ import annotations
@@ -41,6 +44,7 @@ from jaxves.geometry import (aspect_ratio, area, bending_energy, equal_arclength
                              geometry, pole_to_pole_ratio, volume, with_resolution)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
+STAGES = ("geometry", "kernels", "electric", "traction", "jacobian", "stokes solve", "relabel", "diagnostics")
 
 
 def timed(fn, *args, repeats):
@@ -100,8 +104,10 @@ def stages(n: int):
 
     state = integrate.initial_state(shape, phi)
 
-    def full_step(state):
+    def full_step(state, numerics=numerics):
         return integrate.step(state, jnp.asarray(0.025), jnp.asarray(1.0), physics, numerics, rule, True)
+
+    mirror = jaxves.Numerics(n=n, dt=0.025, symmetry="mirror")
 
     return {
         "geometry": (geometry, (shape,)),
@@ -113,6 +119,8 @@ def stages(n: int):
         "relabel": (relabel, (shape, phi)),
         "diagnostics": (diagnostics, (shape,)),
         "full step": (full_step, (state,)),
+        "kernels, mirror": (lambda s: quadrature.layer_operators(rule, s, mirror=True), (shape,)),
+        "full step, mirror": (lambda st: full_step(st, mirror), (state,)),
     }
 
 
@@ -142,9 +150,9 @@ def main(argv=None):
     for name in names:
         cells = " | ".join(f"{1e3 * results[n][name][1]:.3f} | {results[n][name][0]:.2f}" for n in results)
         lines.append(f"| {name} | {cells} |")
-    sums = " | ".join(f"{1e3 * sum(v[1] for k, v in results[n].items() if k != 'full step'):.3f} | "
-                      f"{sum(v[0] for k, v in results[n].items() if k != 'full step'):.2f}" for n in results)
-    lines.append(f"| sum of stages | {sums} |")
+    sums = " | ".join(f"{1e3 * sum(v[1] for k, v in results[n].items() if k in STAGES):.3f} | "
+                      f"{sum(v[0] for k, v in results[n].items() if k in STAGES):.2f}" for n in results)
+    lines.append(f"| sum of stages (general path) | {sums} |")
     lines += ["", "The full step runs one relabelling branch (lax.cond) and skips nothing; its compile covers "
               "both branches of the two conds."]
     os.makedirs(os.path.dirname(args.out), exist_ok=True)

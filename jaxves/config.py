@@ -81,15 +81,21 @@ class Numerics(eqx.Module):
         points (simulate, sweeps, pulse design) choose 'mirror' when the initial
         shape is symmetric to 1e-10 and 'none' otherwise; the pure functions
         (integrate.step, trajectory) read 'auto' as 'none'.
-    switch_start, switch_growth: graded steps at the start of every pulse
+    switch_start, switch_window: graded steps at the start of every pulse
         segment (t = 0 and each switch): the first step is switch_start * dt,
-        each next one switch_growth times larger, until they reach dt (about
-        log(1/switch_start)/log(switch_growth) = 14 steps covering 3.8 dt by
-        default; switch_start = 0 or 1: equal steps). Resolves the fast
-        transients after a switch (reversal or switch-off of a charged
-        membrane) and makes the first-order restart step small. Relative to dt,
-        so that halving dt refines the whole step sequence (clean convergence
-        orders); the ratio switch_growth stays well inside the zero-stability
+        each next one 1 + (1 - switch_start) dt / switch_window times larger,
+        until they reach dt, so that the steps grow linearly in time over
+        about switch_window time units (switch_start = 0 or 1, or
+        switch_window = 0: equal steps). Resolves the transients after a
+        switch (after a reversal or switch-off of a charged membrane the
+        tension is strongly negative for about one time unit) and makes the
+        first-order restart step small. A window fixed in time (not in steps)
+        makes dt -> dt/2 halve every step: clean convergence orders. Measured
+        on 12 BP(w, w) pulses (beta 1.5-4, w = 1-3 t_m) at n = 24, dt = 0.05
+        (benchmarks/reversal_steps.py): a window of 0.2 lets 5 runs stop with
+        area drift > 1 % within 1.5 time units of the reversal, 0.5 lets 3
+        stop, 1.0 none, and all sequences match dt = 0.025. The growth per
+        step stays below 2 (window >= dt), well inside the zero-stability
         bound 1 + sqrt(2) of variable-step BDF2.
     """
 
@@ -104,7 +110,7 @@ class Numerics(eqx.Module):
     max_area_drift: float = eqx.field(static=True, default=0.01)
     max_volume_drift: float = eqx.field(static=True, default=0.01)
     switch_start: float = eqx.field(static=True, default=0.05)
-    switch_growth: float = eqx.field(static=True, default=1.25)
+    switch_window: float = eqx.field(static=True, default=1.0)
     symmetry: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
@@ -122,7 +128,10 @@ class Numerics(eqx.Module):
         check_range("max_area_drift", self.max_area_drift, 0.0, 1.0, low_open=True)
         check_range("max_volume_drift", self.max_volume_drift, 0.0, 1.0, low_open=True)
         check_range("switch_start", self.switch_start, 0.0, 1.0)
-        check_range("switch_growth", self.switch_growth, 1.0, 2.0, low_open=True)
+        check_range("switch_window", self.switch_window, 0.0, 1e3)
+        if 0 < self.switch_window < self.dt:
+            raise ValueError(f"switch_window = {self.switch_window} must be 0 (equal steps) or >= dt = {self.dt} "
+                             "(the graded steps then grow by at most 2x per step)")
         if self.symmetry not in SYMMETRIES:
             raise ValueError(f"symmetry = {self.symmetry!r} is not one of {SYMMETRIES}")
 
@@ -133,8 +142,18 @@ class Numerics(eqx.Module):
 
     def ramp(self) -> tuple:
         """Relative sizes (step / dt) of the graded first steps of every pulse segment."""
+        if self.switch_window == 0:
+            return ()
+        growth = self.switch_growth
         sizes, h = [], self.switch_start
         while 0 < h < 1.0 - 1e-12:
             sizes.append(h)
-            h *= self.switch_growth
+            h *= growth
         return tuple(sizes)
+
+    @property
+    def switch_growth(self) -> float:
+        """Ratio of consecutive graded steps, 1 + (1 - switch_start) dt / switch_window."""
+        if self.switch_window == 0:
+            return 1.0
+        return 1.0 + (1.0 - self.switch_start) * self.dt / self.switch_window

@@ -32,9 +32,12 @@ e.g. ``Numerics.ramp()``) makes every segment begin with steps of
 ``ramp[0] * dt, ramp[1] * dt, ...`` (scaled up slightly so that they fill a
 whole number of equal steps) before its equal steps; the equal steps keep
 their size len_i / ceil(len_i / dt) and their grid, so frames land on the
-same times with and without the ramp.  This resolves the fast transients after a switch (a field reversal
-of a charged membrane relaxes within ~0.3 time units at beta = 2) for a few
-extra steps, and stays smooth in the switch times.
+same times with and without the ramp.  A segment shorter than the ramp gets
+graded steps only: the shortest prefix of the ramp that covers it, so that
+the step sizes keep growing by the ramp's ratio and stay below dt.  This resolves the fast transients
+after a switch (after a field reversal of a charged membrane the tension is
+strongly negative for about one time unit) for a few extra steps, and stays
+smooth in the switch times.
 
 Switch times and levels are array leaves (differentiable); ``rise_time`` and
 ``kind`` (used by :meth:`Pulse.describe`) are static.
@@ -109,6 +112,35 @@ def _ramp_slots(ramp: np.ndarray) -> int:
     to sum to this integer, so the equal steps after it lie on the segment's
     uniform grid len_i / ceil(len_i / dt) (frames and switch times stay on it)."""
     return int(math.ceil(float(np.sum(ramp)) - 1e-9)) if ramp.size else 0
+
+
+def _segment_steps(ramp: np.ndarray, units: float) -> int:
+    """Steps of a segment ``units`` = length / dt long.
+
+    Long enough for the ramp (ceil(units) > slots): the ramp, then the equal
+    steps it does not fill. Shorter: graded steps only, the shortest prefix of
+    the ramp that covers the segment (scaled down to fit it), so that the
+    step sizes still grow by the ramp's ratio and stay below dt.
+    """
+    uniform = max(1, int(math.ceil(units - 1e-9)))
+    slots = _ramp_slots(ramp)
+    if uniform > slots:
+        return uniform + ramp.size - slots
+    covered = np.cumsum(ramp)
+    return min(int(np.searchsorted(covered, units * (1.0 - 1e-12))) + 1, ramp.size)
+
+
+def _segment_weights(ramp: np.ndarray, n: int) -> np.ndarray:
+    """Relative sizes (summing to 1) of the n steps of a segment (inverse of ``_segment_steps``):
+    n <= len(ramp): the first n ramp entries; otherwise the ramp scaled to fill its
+    slots, then equal steps."""
+    if not ramp.size:
+        w = np.ones(n)
+    elif n <= ramp.size:
+        w = ramp[:n]
+    else:
+        w = np.concatenate([ramp * (_ramp_slots(ramp) / ramp.sum()), np.ones(n - ramp.size)])
+    return w / w.sum()
 
 
 def _fmt(x) -> str:
@@ -228,8 +260,9 @@ class Pulse(eqx.Module):
 
         Without ramp: n_i = max(1, ceil(len_i / dt - 1e-9)) for segments of
         positive length, 0 for zero-length ones.  With a ramp (relative sizes
-        of the first steps, see the module docstring): the ramp steps that fit
-        in the segment plus ceil(rest / dt) equal steps.  Needs concrete values
+        of the first steps, see the module docstring): the ramp plus the
+        equal steps it does not fill, or for a segment shorter than the ramp
+        the shortest covering prefix of the ramp.  Needs concrete values
         (raises TypeError when traced)."""
         v = _need_concrete("steps", switch_times=self.switch_times, t_end=t_end, dt=dt)
         t_end, dt = float(v["t_end"]), float(v["dt"])
@@ -238,7 +271,6 @@ class Pulse(eqx.Module):
         if not math.isfinite(t_end) or t_end < 0:
             raise ValueError(f"steps: t_end must be a finite number in [0, inf), got {t_end!r}")
         ramp = _check_ramp(ramp)
-        slots = _ramp_slots(ramp)
         inner = np.clip(v["switch_times"], 0.0, t_end)
         starts = np.concatenate([[0.0], inner])
         ends = np.concatenate([inner, [t_end]])
@@ -247,16 +279,14 @@ class Pulse(eqx.Module):
             if length <= 0:
                 out.append(0)
                 continue
-            uniform = max(1, int(math.ceil(length / dt - 1e-9)))
-            # the ramp replaces its `slots` equal steps by len(ramp) graded ones
-            out.append(uniform + len(ramp) - slots if uniform > slots else uniform)
+            out.append(_segment_steps(ramp, length / dt))
         return tuple(out)
 
     def step_times(self, t_end, n_steps, ramp: tuple = ()):
         """(t_start, dt, level) per step, arrays of total length sum(n_steps).
 
         Segment i is split into its n_i steps in fixed proportions (equal
-        steps, or the ramp followed by equal steps: the module docstring), so
+        steps, or the graded steps followed by equal steps: the module docstring), so
         all three arrays are smooth functions of the switch times.  With
         rise_time == 0 the level of a step is the segment's level; with
         rise_time > 0 it is the amplitude at the step's end time
@@ -288,10 +318,7 @@ class Pulse(eqx.Module):
         for i, n in enumerate(n_steps):
             if not n:
                 continue
-            m = min(len(ramp), n - 1)
-            head = ramp[:m] * (_ramp_slots(ramp[:m]) / ramp[:m].sum()) if m else ramp[:0]
-            w = np.concatenate([head, np.ones(n - m)])
-            w = w / w.sum()
+            w = _segment_weights(ramp, n)
             seg.append(np.full(n, i))
             frac.append(np.concatenate([[0.0], np.cumsum(w)[:-1]]))
             share.append(w)

@@ -50,7 +50,7 @@ steps still cost a step each (the scan has a static length), so members of
 one sweep should need similar step counts.
 
 Every segment starts with graded steps (``Numerics.switch_start``,
-``switch_growth``), exactly as in a single run.
+``switch_window``), exactly as in a single run.
 
 Batching and devices
 --------------------
@@ -809,6 +809,8 @@ def _parser():
     p.add_argument("--batching", choices=BATCHINGS, default="auto")
     p.add_argument("--switch-start", type=float, default=Numerics.switch_start, dest="switch_start",
                    help="first step after every switch of the field, as a fraction of dt (graded up to dt; 0: none)")
+    p.add_argument("--switch-window", type=float, default=Numerics.switch_window, dest="switch_window",
+                   help="time over which the graded steps after a switch grow to dt (0: equal steps)")
     p.add_argument("--no-resume", action="store_true", help="start again even if --out exists")
     p.add_argument("--plot", metavar="FILE.png", help="also draw the map of the sequence and final shape")
     p.add_argument("--out", required=True, metavar="FILE.nc")
@@ -828,7 +830,8 @@ def cli_main(argv=None) -> int:
 
     try:
         physics = Physics(nu=args.nu, chi=args.chi, beta=1.0, sigma_r=args.sigma_r, lam=args.lam)
-        numerics = Numerics(n=args.n, dt=args.dt, scheme=args.scheme, switch_start=args.switch_start)
+        numerics = Numerics(n=args.n, dt=args.dt, scheme=args.scheme, switch_start=args.switch_start,
+                            switch_window=args.switch_window)
         if args.nbeta < 1 or args.nwidth < 1:
             raise ValueError("--nbeta and --nwidth must be >= 1")
         grid = {"beta": np.linspace(*args.beta_range, args.nbeta)}

@@ -10,12 +10,12 @@ t_end = 44), maps over beta and w / t_m (t_m = 10.5):
   of the total-height aspect ratio and of the final shape (failed members black);
 * a validation of the resolution: ~12 points per pulse type, half of them on
   the boundaries of the map, the others spread over it, rerun at a finer
-  resolution (default n = 32, dt = 0.05; optionally at further candidate
+  resolution (default n = 32, dt = 0.025; optionally at further candidate
   resolutions), saved as phase_<type>_check_n<N>_dt<DT>.nc;
 * sweeps/results/phase_summary.md and phase_summary.json: counts, timings and
   the agreement table.
 
-    python sweeps/phase_diagram.py                         # defaults: 24 x 24 per pulse, n = 24, dt = 0.1
+    python sweeps/phase_diagram.py                         # defaults: 24 x 24 per pulse, n = 24, dt = 0.05
     python sweeps/phase_diagram.py --nbeta 8 --nwidth 8 --tag _pilot --candidates 16:0.2 24:0.1
 
 Resumable: rerunning the same command continues the sweep files.
@@ -130,9 +130,9 @@ def main(argv=None):
     p.add_argument("--beta-range", nargs=2, type=float, default=(0.5, 4.0))
     p.add_argument("--width-range-tm", nargs=2, type=float, default=(0.0, 3.0), help="width range in units of t_m")
     p.add_argument("--n", type=int, default=24)
-    p.add_argument("--dt", type=float, default=0.1)
+    p.add_argument("--dt", type=float, default=0.05)
     p.add_argument("--t-end", type=float, default=44.0)
-    p.add_argument("--check", type=parse_resolution, default=(32, 0.05), help="reference resolution N:DT")
+    p.add_argument("--check", type=parse_resolution, default=(32, 0.025), help="reference resolution N:DT")
     p.add_argument("--candidates", type=parse_resolution, nargs="*", default=[],
                    help="further resolutions N:DT evaluated on the check points")
     p.add_argument("--check-points", type=int, default=12)
@@ -251,15 +251,15 @@ def markdown(s) -> str:
              f"n = {s['resolution']['n']}, dt = {s['resolution']['dt']}.", "",
              "Categories are `sequence/final shape` (sequence of the total-height aspect ratio crossing 1, "
              "hysteresis 1e-3; final shape at t_end); `failed` = integrator status != 0.", "",
-             "Resolution choice: the pilot of the first version (`sweeps/results/phase_summary_pilot.md`, before "
-             "the linearised tension and the graded steps after switches) compared n = 16 and 24 against n = 32, "
-             "dt = 0.05: every disagreement was a failed run. With the current integrator n = 16, dt = 0.1 still "
-             "failed on 7 % of the UP map (long strong pulses, 2-3 time units after the switch-off) and on a third "
-             "of the BP map (0.1-1.2 time units after the reversal): in both places the membrane is compressed "
-             "(tension down to -3 after the switch-off at beta = 2.8, to -19 after a reversal at beta = 4), and "
-             "axisymmetric wrinkles of wavenumbers below sqrt(|zeta| / chi) grow (a physical instability of the "
-             "model, fed by discretisation error). n = 24 completes the UP failures at dt = 0.1 for 1.6x the cost "
-             "of n = 16, so the maps use n = 24, dt = 0.1 and flag what still fails.", ""]
+             "Resolution choice: the pilot of the first version (`sweeps/results/phase_summary_pilot.md`) "
+             "compared n = 16 and 24 against n = 32, dt = 0.05: every disagreement was a failed run. The failures "
+             "sit within 1.5 time units after a reversal or switch-off of a charged membrane, where the tension is "
+             "strongly negative; they are a time-step error (at beta = 2, BP(2 t_m, 2 t_m), n = 24, the area drift "
+             "accumulated after the reversal is 9.6e-3, 2.5e-3, 1.8e-4 at dt = 0.1, 0.05, 0.025 with the old "
+             "3.8 dt ramp). Graded steps over a fixed window of one time unit after every switch "
+             "(`Numerics.switch_window = 1`) and dt = 0.05 complete all 12 BP test pulses with beta up to 4 with "
+             "the sequences of dt = 0.025, where dt = 0.1 completes 6 (`benchmarks/results/reversal_steps.md`), "
+             "so the maps use n = 24, dt = 0.05.", ""]
     for key, e in s["pulses"].items():
         lines += [f"## {e['label']}", "",
                   f"{e['members']} members in {e['seconds']:.0f} s, {e['failed']} failed; max area drift "

@@ -77,11 +77,12 @@ def test_run_config_writes_data_figures_and_animation(toml_run):
     assert info["complete"] and info["pulse_description"] == "BP(0.4,0.4)"
     assert info["numerics"]["n"] == 16 and info["numerics"]["dt"] == 0.05
     assert np.asarray(result.t)[-1] == pytest.approx(1.0)
-    # frames at the step ends nearest to k * 0.1: on the shape times and wherever the equal steps are; within the
-    # graded steps after a switch (ramp over 4 steps of 0.05 after t = 0, 0.4, 0.8) at most half a step (0.025) off
+    # frames at the step ends nearest to k * 0.1: exactly on the switch times and the end; inside the graded
+    # steps (the segments of 0.4, 0.4, 0.2 are shorter than the ramp's 19 dt: graded steps <= dt = 0.05 only)
+    # at most half a step (0.025) off
     frame_t = np.asarray(result.frame_t)
     np.testing.assert_allclose(frame_t, np.arange(11) * 0.1, rtol=0, atol=0.025)
-    np.testing.assert_allclose(frame_t[[0, 3, 4, 7, 8, 9, 10]], [0.0, 0.3, 0.4, 0.7, 0.8, 0.9, 1.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(frame_t[[0, 4, 8, 10]], [0.0, 0.4, 0.8, 1.0], rtol=0, atol=1e-12)
     assert list(np.atleast_1d(info["attrs"]["shape_times"])) == [0.0, 0.4, 0.8, 1.0]
     assert not [p for p in out.iterdir() if ".tmp" in p.name]  # no temporary files left
 

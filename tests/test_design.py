@@ -37,7 +37,7 @@ def _build(p):
 @pytest.fixture(scope="module")
 def exp():
     physics, pulse = _build({k: jnp.asarray(v) for k, v in PARAMS.items()})
-    return design.experiment(physics, pulse, T_END, jaxves.Numerics(n=16, dt=0.1))
+    return design.experiment(physics, pulse, T_END, jaxves.Numerics(n=16, dt=0.1, switch_window=0.38))
 
 
 @pytest.fixture(scope="module")
@@ -151,7 +151,8 @@ def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jaco
 
 
 def test_experiment_validation(exp):
-    # equal steps (13, 12, 15) of <= 0.1; each segment's first 5 replaced by the 14 graded ones (dt/20 ... x1.25)
+    # equal steps (13, 12, 15) of <= 0.1; each segment's first 5 replaced by the 14 graded ones (dt/20 ... x1.25;
+    # window 0.38 gives growth 1 + 0.095 / 0.38 = 1.25 at dt = 0.1: these segments are shorter than the default window)
     assert exp.n_steps == (22, 21, 24)
     assert exp.total_steps == 67
     assert exp.steps_per_frame == 8  # round(sqrt(67))
@@ -159,7 +160,8 @@ def test_experiment_validation(exp):
         exp.run(jaxves.Physics(), pulses.unipolar(1.0))
     with pytest.raises(ValueError, match="t_end"):
         design.experiment(jaxves.Physics(), pulses.unipolar(1.0), -1.0, shape=exp.shape)
-    wide = design.experiment(jaxves.Physics(), pulses.unipolar(1.0), 4.0, jaxves.Numerics(n=16, dt=0.1),
+    wide = design.experiment(jaxves.Physics(), pulses.unipolar(1.0), 4.0,
+                             jaxves.Numerics(n=16, dt=0.1, switch_window=0.38),
                              shape=exp.shape, cover=[pulses.unipolar(3.0)])
     assert wide.n_steps == (39, 39)  # max of (19, 39) and (39, 19): equal steps (10, 30), (30, 10) plus 9 each
     assert float(jnp.max(wide.step_sizes(pulses.unipolar(3.0)))) <= 0.1 + 1e-12

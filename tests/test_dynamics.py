@@ -66,8 +66,8 @@ def test_temporal_convergence_order(start16, scheme, order):
     """
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     finals = []
-    for dt in (0.04, 0.02, 0.01):
-        res = jaxves.simulate(start16, phys, pulses.dc(), 0.8, jaxves.Numerics(n=16, dt=dt, scheme=scheme), save_every=0.8)
+    for dt in (0.04, 0.02, 0.01):  # to t = 2: the graded first steps (19 dt) and equal steps after them
+        res = jaxves.simulate(start16, phys, pulses.dc(), 2.0, jaxves.Numerics(n=16, dt=dt, scheme=scheme), save_every=2.0)
         shape, tmp = geometry.resample(jaxves.Shape(res.shapes[-1, 0], res.shapes[-1, 1]), res.tmp[-1])
         finals.append(np.concatenate([shape.r, shape.z, tmp]))
     e1 = np.max(np.abs(finals[0] - finals[1]))

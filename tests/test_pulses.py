@@ -353,12 +353,15 @@ def test_module_exports():
 def test_graded_steps_start_every_segment_small_and_fill_it():
     from jaxves import Numerics
 
-    numerics = Numerics(n=16, dt=0.1, switch_start=0.1, switch_growth=1.2)
+    numerics = Numerics(n=16, dt=0.1, switch_start=0.1, switch_window=0.45)  # growth 1 + 0.09 / 0.45 = 1.2
     ramp = numerics.ramp()
     # 0.1 * 1.2^k while below 1 (13 steps), relative to dt
     np.testing.assert_allclose(np.asarray(ramp), 0.1 * 1.2 ** np.arange(13), rtol=1e-14)
     assert ramp[-1] < 1.0 <= ramp[-1] * 1.2
-    assert Numerics(switch_start=0.0).ramp() == () == Numerics(switch_start=1.0).ramp()
+    assert Numerics(switch_start=0.0).ramp() == () == Numerics(switch_start=1.0).ramp() == Numerics(switch_window=0).ramp()
+    assert Numerics(dt=0.05).switch_growth == pytest.approx(1.0475) and Numerics(dt=0.025).switch_growth == pytest.approx(1.02375)
+    with pytest.raises(ValueError, match="switch_window"):
+        Numerics(dt=0.1, switch_window=0.05)
     p = bipolar(1.0, 1.5)
     n = p.steps(4.0, 0.1, ramp)
     t0, dt, lv = (np.asarray(x) for x in p.step_times(4.0, n, ramp))
@@ -386,9 +389,13 @@ def test_graded_steps_short_segment_and_switch_time_gradient():
     ramp = tuple(0.05 * 1.25 ** k for k in range(14))
     p = unipolar(0.2)  # shorter than the ramp (0.43 at dt = 0.1)
     n = p.steps(2.0, 0.1, ramp)
-    assert n[0] == 2  # too short for the ramp: its equal steps, with the ramp's first (scaled) entries
+    # too short for the ramp: graded steps only, the shortest covering prefix (0.05 ... 0.05 * 1.25^10 sums to 2.07 dt)
+    assert n[0] == 11
     _, dt, _ = p.step_times(2.0, n, ramp)
-    np.testing.assert_allclose(np.sum(np.asarray(dt)[: n[0]]), 0.2, rtol=1e-14)
+    first = np.asarray(dt)[: n[0]]
+    np.testing.assert_allclose(np.sum(first), 0.2, rtol=1e-14)
+    np.testing.assert_allclose(first[1:] / first[:-1], 1.25, rtol=1e-12)  # the ramp's ratio, no jump
+    assert first.max() < 0.1  # below dt
     # smooth in the switch time: d/dw sum(dt * level^2) = 1 (energy of a unit pulse of width w)
     def field_energy(w):
         _, dts, levels = unipolar(w).step_times(2.0, n, ramp)

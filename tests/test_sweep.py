@@ -74,7 +74,7 @@ def test_members_and_schedule():
     np.testing.assert_array_equal(params["beta"], [1.0, 1e4, 1.0, 1e4])
     pulse = pulses.bipolar(0.3, 0.45)
     for numerics in (jaxves.Numerics(n=16, dt=0.1, switch_start=0.0), NUMERICS):
-        dts, levels, real = sweep.member_schedule(pulse, T_END, numerics, 60)
+        dts, levels, real = sweep.member_schedule(pulse, T_END, numerics, 150)
         ramp = numerics.ramp()
         _, dts_ref, levels_ref = pulse.step_times(T_END, pulse.steps(T_END, 0.1, ramp), ramp)
         assert real == len(dts_ref) == (3 + 5 + 13 if not ramp else len(dts_ref))
