@@ -10,7 +10,7 @@
    second call give the cost per unit simulated time, compared with ours.
 3. Time per step against n (dt irrelevant), second calls, and the effect of
    multi-threaded OpenBLAS on this shared machine (subprocesses with
-   OPENBLAS_NUM_THREADS unset and = 1; see jaxves.validate.limit_blas_threads).
+   OPENBLAS_NUM_THREADS unset and = 1; see jaxves.runtime.limit_blas_threads).
 
     python benchmarks/bench_performance.py      # writes benchmarks/results/performance.md (+ .json)
 """
@@ -78,6 +78,41 @@ def child(args):
     print(json.dumps(per_step(args.child_n, args.child_steps)))
 
 
+def child_end_to_end(args):
+    """Subprocess entry: what a user's fresh process pays for UP(t_m) (stress-free start, first
+    simulate), with the persistent compilation cache of $JAXVES_CACHE_DIR; prints JSON."""
+    from jaxves import runtime
+
+    cache = runtime.enable_compilation_cache()
+    p = presets.get("up-tm")
+    shape, sf_cpu, sf_wall = timed(lambda: jaxves.stress_free_shape(0.9, "prolate", n=max(args.child_n, 32)))
+    res, c, w = timed(lambda: simulate(shape, p.make_physics(), p.pulse, p.t_end, args.child_n, args.child_dt,
+                                       args.child_scheme))
+    print(json.dumps(dict(cache=cache, stress_free_cpu=sf_cpu, stress_free_wall=sf_wall, simulate_cpu=c,
+                          simulate_wall=w, total_wall=sf_wall + w, final_ar=float(res.aspect_ratio[-1]))))
+
+
+def end_to_end(n, dt, scheme):
+    """Fresh processes: cache off, then an empty cache (cold: compiles and stores), then the same cache (warm)."""
+    import tempfile
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for label, cache in (("no cache", "off"), ("cold cache", tmp), ("warm cache", tmp)):
+            env = dict(os.environ, JAXVES_CACHE_DIR=cache)
+            w0 = time.perf_counter()
+            proc = subprocess.run([sys.executable, __file__, "--child-e2e", "--child-n", str(n), "--child-dt", str(dt),
+                                   "--child-scheme", scheme], env=env, capture_output=True, text=True)
+            process_wall = time.perf_counter() - w0
+            try:
+                r = json.loads(proc.stdout.strip().splitlines()[-1])
+            except (IndexError, json.JSONDecodeError):
+                r = dict(error=proc.stderr[-500:])
+            r.update(label=label, process_wall=process_wall)
+            rows.append(r)
+    return rows
+
+
 def cheapest_setting(tol=1e-3, case="UP(t_m) beta=2"):
     """The cheapest (CPU) work-precision run of ``case`` with max |AR - AR_ref| <= tol that
     jaxves.simulate can reproduce (sbdf1/sbdf2; 'sbdf2-restart' is not a simulate option)."""
@@ -106,9 +141,14 @@ def main():
     ap.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     ap.add_argument("--child-n", type=int, help=argparse.SUPPRESS)
     ap.add_argument("--child-steps", type=int, default=100, help=argparse.SUPPRESS)
+    ap.add_argument("--child-e2e", action="store_true", help=argparse.SUPPRESS)
+    ap.add_argument("--child-dt", type=float, help=argparse.SUPPRESS)
+    ap.add_argument("--child-scheme", help=argparse.SUPPRESS)
     args = ap.parse_args()
     if args.child:
         return child(args)
+    if args.child_e2e:
+        return child_end_to_end(args)
 
     load = os.getloadavg()
     date = datetime.datetime.now().isoformat(timespec="seconds")
@@ -139,6 +179,13 @@ def main():
                 compile_cpu=c1 - c2, compile_wall=w1 - w2, cpu_per_time=c2 / p.t_end, wall_per_time=w2 / p.t_end,
                 sequence=second.sequence, final_ar=float(second.aspect_ratio[-1]), identical=same,
                 stress_free_cpu=sf_cpu, stress_free_wall=sf_wall)
+
+    # a user's fresh process, with and without the persistent compilation cache
+    e2e = end_to_end(n, dt, scheme)
+    for r in e2e:
+        log(f"fresh process, {r['label']}: " + (f"stress-free {r['stress_free_wall']:.1f} s + simulate "
+            f"{r['simulate_wall']:.1f} s = {r['total_wall']:.1f} s wall (process {r['process_wall']:.1f} s)"
+            if "total_wall" in r else r.get("error", "")))
 
     # the seed's setting
     sn, sdt, k = args.seed_n, args.seed_dt, args.seed_steps
@@ -186,7 +233,7 @@ def main():
                                                                    f"{os.environ.get('OPENBLAS_NUM_THREADS')}, XLA_FLAGS='"
                                                                    f"{os.environ.get('XLA_FLAGS', '')}'"),
                 command=command, setting_source=source, work_precision_row=wp_row, reference=ref,
-                ours=ours, seed=seed, per_step=steps_table, openblas=blas,
+                ours=ours, end_to_end=e2e, seed=seed, per_step=steps_table, openblas=blas,
                 ratio_cpu_per_time=seed["cpu_per_time"] / ours["cpu_per_time"],
                 ratio_wall_per_time=seed["wall_per_time"] / ours["wall_per_time"])
     os.makedirs(args.out, exist_ok=True)
@@ -222,6 +269,19 @@ def write_md(d, path):
          f"Result: sequence {o['sequence']}, final AR {o['final_ar']:.4f}; the two calls are "
          f"{'bitwise identical' if o['identical'] else 'NOT identical'}. Cost per unit simulated time "
          f"{o['cpu_per_time']:.3g} s CPU ({o['wall_per_time']:.3g} s wall).", "",
+         "## A user's fresh process (stress-free start + first simulate), persistent compilation cache", "",
+         "Entry points (CLI, scripts) turn on JAX's persistent compilation cache (jaxves.runtime; "
+         "$JAXVES_CACHE_DIR, default ~/.cache/jaxves/jax). Fresh Python processes, one after the other: without "
+         "the cache, with an empty cache (compiles and stores), and again with the filled cache. 'process' "
+         "includes the Python and JAX start-up and the imports.", "",
+         "| process | stress-free shape s | first simulate s | sum s | whole process s |", "|---|---|---|---|---|"]
+    for r in d.get("end_to_end", []):
+        if "total_wall" in r:
+            L.append(f"| {r['label']} | {r['stress_free_wall']:.2f} | {r['simulate_wall']:.2f} | "
+                     f"{r['total_wall']:.2f} | {r['process_wall']:.2f} |")
+        else:
+            L.append(f"| {r['label']} | failed: {r.get('error', '')[:200]} | | | |")
+    L += ["",
          "## The seed's setting (N = 220 elements, dt = 1e-5)", "",
          f"jaxves needs n to be a multiple of 4: n = {s['n']}, dt = {s['dt']:g}, sbdf2; {s['steps']} steps timed "
          f"on the second call ({s['status']}); first call {s['first_cpu']:.1f} s CPU / {s['first_wall']:.1f} s wall.", "",

@@ -32,7 +32,7 @@ import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
 from jaxves import pulses  # noqa: E402
-from jaxves.validate import limit_blas_threads  # noqa: E402
+from jaxves.runtime import limit_blas_threads  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 BETAS = (1.5, 2.0, 3.0, 4.0)

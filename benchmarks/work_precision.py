@@ -42,7 +42,7 @@ sbdf1 would cost twice as much for a larger error).
     python benchmarks/work_precision.py            # writes benchmarks/results/work_precision.{png,md,json}
     python benchmarks/work_precision.py --quick    # n 16/24, 3 dt values, short t_end, to /tmp
 
-OpenBLAS is limited to one thread (see jaxves.validate.limit_blas_threads), and so is XLA's CPU
+OpenBLAS is limited to one thread (see jaxves.runtime.limit_blas_threads), and so is XLA's CPU
 thread pool (set JAXVES_XLA_THREADS=1 to keep the default pool): with the default two-thread pool on
 this shared two-core machine the pool threads busy-wait, and a run's CPU time was seen to grow 4x.
 """

@@ -856,9 +856,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv=None) -> int:
     """Entry point of ``jaxves`` and ``python -m jaxves``; returns the exit code."""
-    import jax
+    from . import runtime
 
-    jax.config.update("jax_enable_x64", True)
+    runtime.configure()  # float64, one OpenBLAS thread, persistent compilation cache
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and argv[0] == "sweep":
         return cmd_sweep(argv[1:])

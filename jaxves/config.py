@@ -93,7 +93,7 @@ class Numerics(eqx.Module):
         makes dt -> dt/2 halve every step: clean convergence orders. Measured
         on 12 BP(w, w) pulses (beta 1.5-4, w = 1-3 t_m) at n = 24, dt = 0.05
         (benchmarks/reversal_steps.py): a window of 0.2 lets 5 runs stop with
-        area drift > 1 % within 1.5 time units of the reversal, 0.5 lets 3
+        area drift > 1 % within 1.5 time units of the reversal, 0.5 lets 2
         stop, 1.0 none, and all sequences match dt = 0.025. The growth per
         step stays below 2 (window >= dt), well inside the zero-stability
         bound 1 + sqrt(2) of variable-step BDF2.

@@ -820,7 +820,9 @@ def _parser():
 
 def cli_main(argv=None) -> int:
     """``jaxves sweep ...``: returns the exit code (0 ok, 1 some members failed, 2 usage error)."""
-    jax.config.update("jax_enable_x64", True)
+    from . import runtime
+
+    runtime.configure()
     parser = _parser()
     try:
         args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))

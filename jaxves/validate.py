@@ -38,6 +38,8 @@ import time
 
 import numpy as np
 
+from .runtime import enable_compilation_cache, limit_blas_threads, limit_xla_threads
+
 DEFAULT_OUT = os.path.join("benchmarks", "results", "validation")
 BETA2_PULSES = ("dc-beta2", "up-half-tm", "bp-half-tm", "up-tm", "bp-tm", "up-2tm")
 SEED_CONSERVATION_N220 = dict(dA=(0.0041, 0.0006, 0.0019), dV=(0.0089, 0.0098, 0.0101))  # percent
@@ -46,42 +48,6 @@ SEED_CONSERVATION_N220 = dict(dA=(0.0041, 0.0006, 0.0019), dV=(0.0089, 0.0098, 0
 # --------------------------------------------------------------------------
 # running
 # --------------------------------------------------------------------------
-def limit_blas_threads(threads: int = 1) -> str:
-    """Single-threaded OpenBLAS unless OPENBLAS_NUM_THREADS is set; returns a description.
-
-    jaxlib's CPU LU (the dense step solve) calls scipy's OpenBLAS, whose worker
-    threads busy-wait when the cores are shared: on this 2-core machine under
-    load, the LU of the 3(n+1) = 147 step matrix (n = 48) took ~125 ms CPU with
-    the default threads against ~0.3 ms single-threaded (sizes <= 144 stay on
-    one thread and are unaffected). The variable is read when scipy's OpenBLAS
-    is first loaded (at the first LU); if it is already loaded, its
-    ``*_set_num_threads`` is called through ctypes.
-    """
-    import ctypes
-
-    if "OPENBLAS_NUM_THREADS" in os.environ:
-        return f"OPENBLAS_NUM_THREADS={os.environ['OPENBLAS_NUM_THREADS']} (from the environment)"
-    os.environ["OPENBLAS_NUM_THREADS"] = str(threads)
-    done = []
-    try:
-        with open("/proc/self/maps") as fh:
-            libs = {line.split()[-1] for line in fh if "openblas" in line.lower() and ".so" in line}
-    except OSError:
-        libs = set()
-    for lib in sorted(libs):
-        try:
-            handle = ctypes.CDLL(lib)
-        except OSError:
-            continue
-        for sym in ("scipy_openblas_set_num_threads", "scipy_openblas_set_num_threads64_",
-                    "openblas_set_num_threads", "openblas_set_num_threads64_"):
-            if hasattr(handle, sym):
-                getattr(handle, sym)(ctypes.c_int(threads))
-                done.append(os.path.basename(lib))
-                break
-    return f"OPENBLAS_NUM_THREADS={threads} (set by the script" + (f"; also via ctypes in {', '.join(done)}" if done else "") + ")"
-
-
 def physics_of(preset):
     """jaxves.Physics with array leaves, so that every preset shares one compiled program per (n, dt)."""
     import jax.numpy as jnp
@@ -599,26 +565,12 @@ def start_difference(a, b, preset):
     return dict(max_diff=float(diff[i]), t_max=float(ta[i]), at=at, tmp=tmp)
 
 
-def limit_xla_threads() -> str:
-    """Single-threaded XLA CPU pool unless JAXVES_XLA_THREADS is set (only effective before JAX's
-    backend starts, i.e. before the first computation): on a shared machine the default pool's
-    threads busy-wait and inflate CPU time (seen 4x on this 2-core machine under load)."""
-    from jax._src import xla_bridge
-
-    if "JAXVES_XLA_THREADS" in os.environ:
-        return "XLA default thread pool"
-    if getattr(xla_bridge, "_backends", None):
-        return "XLA thread pool unchanged (backend already started)"
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
-    return "XLA single-threaded"
-
-
 def main(argv=None):
     blas = limit_blas_threads() + "; " + limit_xla_threads()
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    enable_compilation_cache()
     from . import presets
 
     ap = argparse.ArgumentParser(prog="python -m jaxves.validate", description=__doc__.split("\n\n")[0])
