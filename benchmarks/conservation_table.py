@@ -13,13 +13,12 @@ import time
 from datetime import date
 from pathlib import Path
 
-import jax
+import numpy as np
 
-jax.config.update("jax_enable_x64", True)
-import numpy as np  # noqa: E402
+import jaxves
+from jaxves import pulses, runtime
 
-import jaxves  # noqa: E402
-from jaxves import pulses  # noqa: E402
+runtime.configure(cache=False)  # float64, one OpenBLAS thread (the n = 48 step matrix is above its threading size)
 
 SEED_ROWS = {100: ([0.02, 0.0031, 0.0092], [0.0491, 0.0467, 0.0524]),
              220: ([0.0041, 0.0006, 0.0019], [0.0089, 0.0098, 0.0101]),

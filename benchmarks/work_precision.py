@@ -88,10 +88,12 @@ def run_fixed(shape, physics, pulse, t_end, n, dt, scheme, restart=False):
     """
     import equinox as eqx
 
-    numerics = jaxves.Numerics(n=n, dt=STATIC_DT, scheme=scheme)
     shape = with_resolution(shape, n)
-    n_steps = pulse.steps(t_end, dt)
-    _, dts, levels = pulse.step_times(t_end, n_steps)
+    # as jaxves.simulate: the mirror-symmetric path for symmetric shapes, graded steps after every switch
+    numerics = integrate.resolve_symmetry(shape, jaxves.Numerics(n=n, dt=STATIC_DT, scheme=scheme))
+    ramp = jaxves.Numerics(n=n, dt=dt, scheme=scheme).ramp()
+    n_steps = pulse.steps(t_end, dt, ramp)
+    _, dts, levels = pulse.step_times(t_end, n_steps, ramp)
     dts, levels = np.asarray(dts), np.asarray(levels)
     total = int(sum(n_steps))
     chunk = STEPS_PER_FRAME * FRAMES_PER_CHUNK

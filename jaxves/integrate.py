@@ -50,8 +50,10 @@ STATUS_CROSSING = 4
 STATUS_MESSAGES = {
     STATUS_OK: "ok",
     STATUS_NAN: "non-finite values (numerical blow-up): reduce dt or increase n",
-    STATUS_AREA: "area drift above numerics.max_area_drift: reduce dt or increase n",
-    STATUS_VOLUME: "volume drift above numerics.max_volume_drift: reduce dt or increase n",
+    STATUS_AREA: ("area drift above numerics.max_area_drift: reduce dt (the usual cause: a time-step error in "
+                  "fast dynamics, strong fields or the first time unit after a switch), or increase n"),
+    STATUS_VOLUME: ("volume drift above numerics.max_volume_drift: reduce dt (the usual cause: a time-step error "
+                    "in fast dynamics, strong fields or the first time unit after a switch), or increase n"),
     STATUS_CROSSING: "the generating curve crossed the symmetry axis (self-intersection): increase n or reduce dt",
 }
 
