@@ -52,10 +52,11 @@ def timed(fn):
     return out, time.process_time() - c0, time.perf_counter() - w0
 
 
-def simulate(shape, physics, pulse, t_end, n, dt, scheme, save_every=None):
+def simulate(shape, physics, pulse, t_end, n, dt, scheme, save_every=None, **numerics):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return jaxves.simulate(shape, physics, pulse, t_end, numerics=jaxves.Numerics(n=n, dt=dt, scheme=scheme),
+        return jaxves.simulate(shape, physics, pulse, t_end,
+                               numerics=jaxves.Numerics(n=n, dt=dt, scheme=scheme, **numerics),
                                save_every=save_every, throw=False)
 
 
@@ -191,9 +192,13 @@ def main():
     sn, sdt, k = args.seed_n, args.seed_dt, args.seed_steps
     sshape = jaxves.stress_free_shape(0.9, "prolate", n=64)  # simulate resamples it to n = 224
     t_seed = k * sdt
-    s1, sc1, sw1 = timed(lambda: simulate(sshape, physics, p.pulse, t_seed, sn, sdt, "sbdf2", save_every=t_seed / 10))
+    # equal steps of the seed's dt (switch_window = 0): the graded window after t = 0 would make the steps of
+    # this 0.003 time-unit run dt/20, and the cost per unit time is what is compared
+    s1, sc1, sw1 = timed(lambda: simulate(sshape, physics, p.pulse, t_seed, sn, sdt, "sbdf2", save_every=t_seed / 10,
+                                          switch_window=0.0))
     log(f"seed setting n={sn} dt={sdt}: first call ({k} steps) {sc1:.1f} s CPU / {sw1:.1f} s wall")
-    s2, sc2, sw2 = timed(lambda: simulate(sshape, physics, p.pulse, t_seed, sn, sdt, "sbdf2", save_every=t_seed / 10))
+    s2, sc2, sw2 = timed(lambda: simulate(sshape, physics, p.pulse, t_seed, sn, sdt, "sbdf2", save_every=t_seed / 10,
+                                          switch_window=0.0))
     ks = len(s2.t) - 1
     log(f"  second call {sc2:.2f} s CPU / {sw2:.2f} s wall ({ks} steps, {s2.message})")
     seed = dict(n=sn, dt=sdt, steps=ks, first_cpu=sc1, first_wall=sw1, second_cpu=sc2, second_wall=sw2,

@@ -39,7 +39,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import electric, integrate, membrane, quadrature, stokes  # noqa: E402
+from jaxves import electric, integrate, membrane, quadrature, runtime, stokes  # noqa: E402
 from jaxves.geometry import (aspect_ratio, area, bending_energy, equal_arclength_angles, evaluate_shape,  # noqa: E402
                              geometry, pole_to_pole_ratio, volume, with_resolution)
 
@@ -130,6 +130,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=30)
     parser.add_argument("--out", default=os.path.join(HERE, "results", "profile_step"))
     args = parser.parse_args(argv)
+    blas = runtime.configure(cache=False)["blas"]  # compile times measured, not cache loads
     results = {}
     for n in args.n:
         results[n] = {}
@@ -141,7 +142,7 @@ def main(argv=None):
     command = "python benchmarks/profile_step.py " + " ".join(sys.argv[1:] if argv is None else argv)
     lines = [f"# Profile of one time step ({stamp})", "",
              f"Command: `{command.strip()}` on {platform.node()} ({os.cpu_count()} cores, {platform.processor() or platform.machine()}), "
-             f"jax {jax.__version__}, CPU backend. Times are CPU seconds (process time: robust to other load on the "
+             f"jax {jax.__version__}, CPU backend, {blas}. Times are CPU seconds (process time: robust to other load on the "
              "machine); run = median of repeated calls of the separately compiled stage; compile = "
              "lower + compile of that stage alone.", ""]
     names = list(next(iter(results.values())))

@@ -96,7 +96,10 @@ class Numerics(eqx.Module):
         area drift > 1 % within 1.5 time units of the reversal, 0.5 lets 2
         stop, 1.0 none, and all sequences match dt = 0.025. The growth per
         step stays below 2 (window >= dt), well inside the zero-stability
-        bound 1 + sqrt(2) of variable-step BDF2.
+        bound 1 + sqrt(2) of variable-step BDF2. Cost: about 2.2 window / dt
+        extra steps per switch; a segment much shorter than the window takes
+        steps of about switch_start * dt throughout (use switch_window = 0,
+        equal steps, when dt alone resolves the switch, e.g. dt = 1e-5).
     """
 
     n: int = eqx.field(static=True, default=32)

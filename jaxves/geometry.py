@@ -257,6 +257,12 @@ def with_resolution(shape: Shape, n: int) -> Shape:
     """The same curve on n intervals (spectral interpolation, then equal arclength)."""
     if n == shape.n:
         return shape
+    return _resampled_to(shape, n)
+
+
+@functools.partial(jax.jit, static_argnums=1)
+def _resampled_to(shape: Shape, n: int) -> Shape:
+    # one compiled program (eager calls would compile every operation on its own: ~1.7 s per fresh process)
     return resample(evaluate_shape(shape, jnp.asarray(spectral.nodes(n))))
 
 
@@ -298,4 +304,5 @@ def is_symmetric(shape: Shape, tol: float = 1e-10) -> bool:
     """Whether the shape is mirror-symmetric about z = 0 (concrete shapes only)."""
     if not is_concrete(shape.r):
         return False
-    return bool(jnp.max(jnp.abs(shape.r - shape.r[::-1])) < tol and jnp.max(jnp.abs(shape.z + shape.z[::-1])) < tol)
+    r, z = np.asarray(shape.r), np.asarray(shape.z)  # numpy: no compiles for a yes/no on concrete values
+    return bool(np.max(np.abs(r - r[::-1])) < tol and np.max(np.abs(z + z[::-1])) < tol)

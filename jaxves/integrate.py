@@ -40,7 +40,7 @@ import numpy as np
 
 from . import electric, membrane, quadrature, spectral, stokes
 from .geometry import (Shape, area, aspect_ratio, bending_energy, equal_arclength_angles, evaluate_shape, extents,
-                       geometry, pole_to_pole_ratio, volume)
+                       geometry, pole_to_pole_ratio, reduced_volume, volume)
 
 STATUS_OK = 0
 STATUS_NAN = 1
@@ -345,7 +345,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     from . import diagnostics
     from ._checks import check_range, require_x64
     from .config import Numerics, Physics
-    from .geometry import reduced_volume, with_resolution
+    from .geometry import with_resolution
 
     require_x64()
     numerics = Numerics() if numerics is None else numerics
@@ -362,7 +362,12 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         raise TypeError("shape must be a jaxves.Shape (e.g. jaxves.stress_free_shape(nu))")
     shape = with_resolution(shape, numerics.n)
     numerics = resolve_symmetry(shape, numerics)
-    nu_shape = float(reduced_volume(shape))
+    rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
+    e0 = pulse.amplitude(0.0)
+    # array leaves, so that a new beta or chi reuses the compiled program
+    physics = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), physics)
+    state, init_scalars, init_frame, nu_shape = _start(shape, physics, jnp.asarray(e0, dtype=jnp.float64), rule)
+    nu_shape = float(nu_shape)
     if abs(nu_shape - float(physics.nu)) > 1e-3:
         import warnings
 
@@ -394,18 +399,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
                 jnp.asarray(np.concatenate([levels[b:e], np.zeros(pad)])),
                 jnp.asarray(np.concatenate([slot_of_step[b:e], np.full(pad, -1, np.int32)])))
 
-    rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
     unit = physics.is_unit_viscosity_ratio()
-    # array leaves, so that a new beta or chi reuses the compiled program
-    physics = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), physics)
-    state = initial_state(shape)
-    e0 = pulse.amplitude(0.0)
-    est0 = electric.solve(shape, state.phi, e0, physics, numerics)
-    init_scalars = dict(t=state.t, aspect_ratio=aspect_ratio(shape), pole_ratio=pole_to_pole_ratio(shape),
-                        tmp_pole=state.phi[0], area=state.area0, volume=state.volume0,
-                        energy=bending_energy(shape), level=jnp.asarray(e0, dtype=float))
-    init_frame = dict(r=shape.r, z=shape.z, phi=state.phi, t=state.t, tension=jnp.full_like(shape.r, jnp.nan),
-                      tau_n=est0.tau_n, tau_t=est0.tau_t)
     scalars, frames_out = [jax.tree.map(lambda x: np.asarray(x)[None], init_scalars)], [
         jax.tree.map(lambda x: np.asarray(x)[None], init_frame)]
 
@@ -458,6 +452,20 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
 
         warnings.warn(result.message)
     return result
+
+
+@jax.jit
+def _start(shape, physics, level, rule):
+    """Initial state, the t = 0 scalars and frame of a Result, and the reduced volume, as one
+    compiled program (eager calls compile every operation on its own: ~3 s per fresh process)."""
+    state = initial_state(shape)
+    est0 = electric._solve_jit(shape, state.phi, level, physics, rule)
+    scalars = dict(t=state.t, aspect_ratio=aspect_ratio(shape), pole_ratio=pole_to_pole_ratio(shape),
+                   tmp_pole=state.phi[0], area=state.area0, volume=state.volume0,
+                   energy=bending_energy(shape), level=level)
+    frame = dict(r=shape.r, z=shape.z, phi=state.phi, t=state.t, tension=jnp.full_like(shape.r, jnp.nan),
+                 tau_n=est0.tau_n, tau_t=est0.tau_t)
+    return state, scalars, frame, reduced_volume(shape)
 
 
 def _steps_valid(scalars, steps_done):
