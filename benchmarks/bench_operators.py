@@ -13,10 +13,9 @@ from pathlib import Path
 import jax
 
 jax.config.update("jax_enable_x64", True)
-import jax.numpy as jnp  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import electric, geometry, quadrature  # noqa: E402
+from jaxves import electric, quadrature  # noqa: E402
 
 
 def _timed(fn, *args, repeat):

@@ -28,7 +28,6 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from jaxves import geometry as g  # noqa: E402
 from jaxves import shapes  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))

@@ -338,7 +338,6 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     Returns: diagnostics.Result.
     Raises: ValueError for bad input (before any compile); SimulationError.
     """
-    import math
     import sys
     import time as _time
 

@@ -192,7 +192,6 @@ def main(argv=None):
                                             path, resume=False, **kw)
                 checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(time.time() - t1, 1))
             ref_name = f"n={args.check[0]}, dt={args.check[1]:g}"
-            ref = checks[ref_name]["ds"]
             rows = []
             for j, i in enumerate(members):
                 row = dict(beta=float(ds["beta"][i]), width=float(ds["width"][i]),

@@ -32,7 +32,7 @@ def test_uncharged_sphere(sigma_r):
 def test_fully_charged_sphere():
     # phi_m = 1.5 cos(theta): no current, E inside 0, E_t outside -1.5 sin(theta), tau_n = -(9/8) sin^2
     s = geometry.sphere(32)
-    cos, sin = np.asarray(s.z), np.asarray(s.r)
+    sin = np.asarray(s.r)
     st = electric.solve(s, 1.5 * s.z, 1.0, _physics(0.1))
     # the double-layer operator is accurate to ~2e-12 on the sphere; the 2(n+1) system amplifies ~10x
     np.testing.assert_allclose(st.E_n_out, 0.0, atol=1e-10)

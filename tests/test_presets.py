@@ -2,15 +2,14 @@
 import dataclasses
 import json
 import math
-from pathlib import Path
 
 import pytest
+import reference
 
 from jaxves import presets
 from jaxves.presets import Preset
 from jaxves.pulses import Pulse
 
-PAPER = Path(__file__).resolve().parents[2] / "shared" / "reference" / "paper.json"
 
 # paper.json case -> (preset names, expected pulse description)
 EXPECTED_PULSES = {
@@ -121,9 +120,7 @@ def test_preset_validation():
 
 
 def test_presets_match_paper_json():
-    if not PAPER.exists():
-        pytest.skip(f"reference file {PAPER} not present (the presets carry their own copy)")
-    paper = json.loads(PAPER.read_text())
+    paper = reference.load()
     cases = paper["cases"]
     assert {c["name"] for c in cases} == set(presets.PAPER_CASES)
     for case in cases:
@@ -150,3 +147,10 @@ def test_presets_match_paper_json():
         assert c.physics[key] == val
     t_m = 0.5 + 1.0 / 0.1
     assert c.t_end == pytest.approx(t_m)
+
+
+def test_vendored_reference_is_current():
+    """tests/data/paper.json is the shared reference, byte for byte, where the shared folder exists."""
+    if not reference.SHARED.exists():
+        pytest.skip("no shared folder next to the repository: nothing to compare the vendored copy with")
+    assert reference.VENDORED.read_bytes() == reference.SHARED.read_bytes()

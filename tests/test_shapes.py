@@ -1,24 +1,18 @@
 """Stress-free shapes: convergence, constraints, minimality, seed values, gradients, input checks."""
-import json
 import math
-import os
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import reference
 
 import jaxves
 from jaxves import geometry as g
 from jaxves import shapes
 
-REPO = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-PAPER = os.path.join(os.path.dirname(REPO), "shared", "reference", "paper.json")
-if not os.path.exists(PAPER):
-    PAPER = "/work/shared/reference/paper.json"
 
-# The seed's quoted energies (paper.json, stress_free_energy_over_8pi_kappa); kept
-# here too so the test runs without the shared folder.
+# The seed's quoted energies (paper.json, stress_free_energy_over_8pi_kappa).
 SEED = {(0.95, "prolate"): 1.0959, (0.95, "oblate"): 1.1068, (0.9, "prolate"): 1.1913, (0.9, "oblate"): 1.2217}
 CASES = [(0.95, "prolate"), (0.95, "oblate"), (0.9, "prolate"), (0.9, "oblate")]
 
@@ -30,10 +24,7 @@ def solutions():
 
 
 def test_seed_reference_values_match_paper_json():
-    if not os.path.exists(PAPER):
-        pytest.skip("shared/reference/paper.json not available")
-    with open(PAPER) as f:
-        ref = json.load(f)["stress_free_energy_over_8pi_kappa"]
+    ref = reference.load()["stress_free_energy_over_8pi_kappa"]
     for (nu, br), value in SEED.items():
         assert ref[f"nu={nu:.2f}"][br] == value
 

@@ -13,16 +13,14 @@ Hand calculation (paper.json dimensional_example; eps0 = 8.8541878188e-12 F/m):
   t_b = mu_e a^3 / kappa_b = 1e-18 / 1e-19 = 10 s (the seed: "t_b ~ 10 s").
 """
 import dataclasses
-import json
 import math
-from pathlib import Path
 
 import pytest
+import reference
 
 from jaxves import units
 from jaxves.units import EPS0, DimensionalSetup, kv_per_cm, microseconds, seed_typical
 
-PAPER = Path(__file__).resolve().parents[2] / "shared" / "reference" / "paper.json"
 
 
 def setup_for(sigma_e=1e-5, E0=1e4, sigma_r=0.1):
@@ -139,9 +137,7 @@ def test_seed_quoted_ranges():
 
 
 def test_paper_json_dimensional_example():
-    if not PAPER.exists():
-        pytest.skip(f"reference file {PAPER} not present")
-    ex = json.loads(PAPER.read_text())["dimensional_example"]
+    ex = reference.load()["dimensional_example"]
     for sigma_e in ex["sigma_e_S_per_m"]:
         for E0_kv in ex["E0_kV_per_cm"]:
             s = DimensionalSetup.from_dict({
