@@ -32,7 +32,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import pulses, sweep  # noqa: E402
+from jaxves import integrate, pulses, sweep  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 
@@ -69,8 +69,8 @@ def timed(fn, x):
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 2, 4, 8, 16])
-    p.add_argument("--n", type=int, default=16)
-    p.add_argument("--dt", type=float, default=0.1)
+    p.add_argument("--n", type=int, default=24)
+    p.add_argument("--dt", type=float, default=0.05)
     p.add_argument("--t-end", type=float, default=44.0)
     p.add_argument("--modes", nargs="+", default=["map", "vmap"], choices=["map", "vmap"])
     p.add_argument("--host-devices", type=int, default=2, help="also time the largest batch sharded over this "
@@ -78,7 +78,9 @@ def main(argv=None):
     p.add_argument("--out", default=os.path.join(HERE, "results", "sweep.md"))
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
-    numerics = jaxves.Numerics(n=args.n, dt=args.dt)
+    # as run_sweep: the mirror-symmetric path for the (symmetric) stress-free start
+    numerics = integrate.resolve_symmetry(jaxves.shapes.stress_free_shape(0.9, "prolate", n=args.n),
+                                          jaxves.Numerics(n=args.n, dt=args.dt))
     biggest = max(args.batches)
     data = members(biggest, args.t_end, args.dt, args.n)
     steps = data[3].shape[1]

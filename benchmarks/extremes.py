@@ -14,14 +14,10 @@ from __future__ import annotations
 
 import os
 
-os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy/scipy load OpenBLAS
-if "JAXVES_XLA_THREADS" not in os.environ:  # single-threaded XLA CPU: robust CPU timings on a shared machine
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
+from jaxves import runtime
 
-import jax  # noqa: E402
-
-jax.config.update("jax_enable_x64", True)
+# float64, one OpenBLAS thread, single-threaded XLA CPU pool (robust CPU timings on a shared machine)
+runtime.configure(cache=False, xla_single_thread=True)
 
 import argparse  # noqa: E402
 import datetime  # noqa: E402

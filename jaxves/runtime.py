@@ -86,13 +86,18 @@ def enable_compilation_cache(path: str | None = None) -> str | None:
     return path
 
 
-def configure(threads: bool = True, cache: bool = True) -> dict:
-    """Float64, one OpenBLAS thread (unless OPENBLAS_NUM_THREADS is set) and the
-    persistent compilation cache; returns what was set, for reports."""
+def configure(threads: bool = True, cache: bool = True, xla_single_thread: bool = False) -> dict:
+    """Float64, one OpenBLAS thread (unless OPENBLAS_NUM_THREADS is set), the persistent
+    compilation cache, and optionally a single-threaded XLA CPU pool (benchmarks: robust
+    CPU timings; call before the first computation); returns what was set, for reports."""
     import jax
 
+    if xla_single_thread:
+        xla = limit_xla_threads()
     jax.config.update("jax_enable_x64", True)
     done = dict(x64=True)
+    if xla_single_thread:
+        done["xla"] = xla
     if threads:
         done["blas"] = limit_blas_threads()
     if cache:
