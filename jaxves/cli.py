@@ -357,6 +357,9 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
         "filter_strength": lambda lab, v: _check_number(lab, v, 0.0, 100.0),
         "max_area_drift": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
         "max_volume_drift": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
+        "switch_start": lambda lab, v: _check_number(lab, v, 0.0, 1.0),
+        "switch_window": lambda lab, v: _check_number(lab, v, 0.0, 1e3),
+        "symmetry": lambda lab, v: _check_choice(lab, v, ("auto", "mirror", "none")),
     }
     for key, value in data.get("numerics", {}).items():
         if key not in checks:
