@@ -22,14 +22,22 @@ Resumable: rerunning the same command continues the sweep files.
 """
 from __future__ import annotations
 
-import jax
+import os
+
+# One host device per core, so that jaxves.sweep shards every chunk over the cores (2.4x the serial
+# throughput on this 2-core machine, benchmarks/results/sweep.md); JAXVES_HOST_DEVICES=1 keeps one.
+HOST_DEVICES = int(os.environ.get("JAXVES_HOST_DEVICES", os.cpu_count() or 1))
+if HOST_DEVICES > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
+                               + f" --xla_force_host_platform_device_count={HOST_DEVICES}").strip()
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
 import datetime  # noqa: E402
 import json  # noqa: E402
-import os  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
