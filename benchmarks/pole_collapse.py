@@ -49,17 +49,21 @@ def main(argv=None):
                                   throw=False, save_every=0.01)
         ratios = [float(np.interp(t, res.t, res.pole_ratio)) if t <= res.t[-1] + 1e-12 else float("nan")
                   for t in TIMES]
-        rows.append((n, dt, res.status, res.fail_time, ratios))
+        after = np.asarray(res.frame_t) > width
+        min_tension = float(np.nanmin(np.asarray(res.tension)[after])) if after.any() else float("nan")
+        rows.append((n, dt, res.status, res.fail_time, ratios, min_tension))
         print(spec, res.message, " ".join(f"{v:.3f}" for v in ratios), flush=True)
     lines = ["# Pole collapse after a strong reversal (BP(3 t_m, 3 t_m), beta = 4)", "",
              f"{datetime.datetime.now().isoformat(timespec='seconds')}, {platform.platform()}, {threads}. "
              f"Command: `python {' '.join(['benchmarks/pole_collapse.py'] + sys.argv[1:])}`. Reversal at t = 31.5; "
              "pole-to-pole length over the diameter at the times below (nan: after the run stopped).", "",
-             "| n | dt | status | stopped at | " + " | ".join(f"t = {t}" for t in TIMES) + " |",
-             "|---|---|---|---|" + "---|" * len(TIMES)]
-    for n, dt, status, fail, ratios in rows:
+             "| n | dt | status | stopped at | min tension after the reversal | "
+             + " | ".join(f"t = {t}" for t in TIMES) + " |",
+             "|---|---|---|---|---|" + "---|" * len(TIMES)]
+    for n, dt, status, fail, ratios, min_tension in rows:
         stop = f"{fail:.3f}" if status else "-"
-        lines.append(f"| {n} | {dt} | {status} | {stop} | " + " | ".join(f"{v:.3f}" for v in ratios) + " |")
+        lines.append(f"| {n} | {dt} | {status} | {stop} | {min_tension:.1f} | "
+                     + " | ".join(f"{v:.3f}" for v in ratios) + " |")
     os.makedirs(os.path.dirname(args.out), exist_ok=True)
     with open(args.out, "w") as fh:
         fh.write("\n".join(lines) + "\n")
