@@ -247,6 +247,12 @@ def _fine_for(result):
     return _Fine(np.shape(result.shapes)[-1] - 1)
 
 
+def _selected_frames(result, times, pulse):
+    """(pulse, frame indices nearest to times, frame times, fine-curve sampler) for a figure of frames."""
+    return field_pulse(result, pulse), _frames_for(result, times), np.asarray(result.frame_t, dtype=float), \
+        _fine_for(result)
+
+
 def _closed_outline(r, z):
     """Full meridian cross-section: the curve at +r, then back along -r."""
     return np.concatenate([r, -r[::-1]]), np.concatenate([z, z[::-1]])
@@ -320,10 +326,7 @@ def shape_montage(result, times=None, ax=None, *, pulse=None, dimensional=None, 
 
     Returns: the matplotlib Figure.
     """
-    pulse = field_pulse(result, pulse)
-    idx = _frames_for(result, times)
-    frame_t = np.asarray(result.frame_t, dtype=float)
-    fine = _fine_for(result)
+    pulse, idx, frame_t, fine = _selected_frames(result, times, pulse)
     curves = [fine.curve(np.asarray(result.shapes[i])) for i in idx]
     half_width = max(float(np.max(r)) for r, _ in curves)
     z_top = max(float(np.max(z)) for _, z in curves)
@@ -451,10 +454,7 @@ def tmp_along_arclength(result, times=None, *, ax=None, pulse=None, dimensional=
 
     Returns: the matplotlib Figure.
     """
-    pulse = field_pulse(result, pulse)
-    idx = _frames_for(result, times)
-    frame_t = np.asarray(result.frame_t, dtype=float)
-    fine = _fine_for(result)
+    pulse, idx, frame_t, fine = _selected_frames(result, times, pulse)
     colours = _time_colours(len(idx))
     with _style():
         if ax is None:
@@ -507,10 +507,7 @@ def stresses_along_arclength(result, times=None, *, pulse=None, dimensional=None
 
     Returns: the matplotlib Figure.
     """
-    pulse = field_pulse(result, pulse)
-    idx = _frames_for(result, times)
-    frame_t = np.asarray(result.frame_t, dtype=float)
-    fine = _fine_for(result)
+    pulse, idx, frame_t, fine = _selected_frames(result, times, pulse)
     colours = _time_colours(len(idx))
     with _style():
         fig = _figure((5.0, 4.6))
