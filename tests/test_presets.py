@@ -149,8 +149,12 @@ def test_presets_match_paper_json():
     assert c.t_end == pytest.approx(t_m)
 
 
-def test_vendored_reference_is_current():
-    """tests/data/paper.json is the shared reference, byte for byte, where the shared folder exists."""
-    if not reference.SHARED.exists():
-        pytest.skip("no shared folder next to the repository: nothing to compare the vendored copy with")
-    assert reference.VENDORED.read_bytes() == reference.SHARED.read_bytes()
+def test_vendored_reference_is_complete_and_current():
+    """tests/data/paper.json holds every section the tests read, and equals the shared reference byte for
+    byte wherever the shared folder exists (a clean clone elsewhere has only the vendored copy)."""
+    paper = reference.load()
+    for key in ("cases", "dimensional_example", "stress_free_energy_over_8pi_kappa"):
+        assert key in paper, key
+    assert {c["name"] for c in paper["cases"]} == set(presets.PAPER_CASES)
+    if reference.SHARED.exists():
+        assert reference.VENDORED.read_bytes() == reference.SHARED.read_bytes()
