@@ -4,9 +4,9 @@ For each number of steps N the gradient of the final aspect ratio with respect
 to a pulse width and beta (UP(t_end/2), n=16, dt=0.01, t_end = 0.01 N) is
 compiled three ways:
 
-* reverse mode, frame loop checkpointed (design.experiment default:
-  steps_per_frame = round(sqrt(N)), so the tape holds ~ 2 sqrt(N) states);
-* reverse mode without checkpointing (the tape holds all N steps);
+* reverse mode, steps checkpointed in groups (design.experiment default:
+  checkpoint_every = round(sqrt(N)), so the tape holds ~ 2 sqrt(N) states);
+* reverse mode without checkpointing (checkpoint_every = N: one group, the tape holds all N steps);
 * forward mode (jacfwd, two tangents: no tape at all).
 
 The memory is XLA's own account of the compiled program
@@ -54,8 +54,7 @@ def _child(steps: int, mode: str, n: int, execute: bool) -> dict:
     pulse = pulses.unipolar(t_end / 2)
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
     exp = design.experiment(physics, pulse, t_end, jaxves.Numerics(n=n, dt=dt), shape=shape,
-                            checkpoint=(mode == "reverse-checkpoint"),
-                            steps_per_frame=None if mode == "reverse-checkpoint" else 1)
+                            checkpoint_every=None if mode == "reverse-checkpoint" else steps)
     assert exp.total_steps == steps, exp.n_steps
 
     def final_ar(p):
@@ -68,8 +67,8 @@ def _child(steps: int, mode: str, n: int, execute: bool) -> dict:
     compiled = jax.jit(g).lower(params).compile()
     compile_s = time.perf_counter() - t0
     ma = compiled.memory_analysis()
-    out = dict(steps=steps, mode=mode, n=n, steps_per_frame=exp.steps_per_frame,
-               frames=-(-steps // exp.steps_per_frame), compile_s=compile_s,
+    out = dict(steps=steps, mode=mode, n=n, steps_per_frame=exp.checkpoint_every,
+               frames=-(-steps // exp.checkpoint_every), compile_s=compile_s,
                temp_bytes=int(ma.temp_size_in_bytes), argument_bytes=int(ma.argument_size_in_bytes),
                output_bytes=int(ma.output_size_in_bytes),
                rss_after_compile_mb=resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)

@@ -1,6 +1,6 @@
 """Where one time step spends its time, and what its compile costs.
 
-Each stage of ``jaxves.integrate.step`` is compiled on its own, on the same
+Each stage of the step (``jaxves.integrate.Stepper``, the step that ``jaxves.solve`` runs) is compiled on its own, on the same
 inputs as inside a step (the stress-free nu = 0.9 shape, charged membrane,
 field on), and timed as the median CPU time of repeated calls; the whole
 step is timed the same way. Compile time is the CPU time of
@@ -105,7 +105,7 @@ def stages(n: int):
     state = integrate.initial_state(shape, phi)
 
     def full_step(state, numerics=numerics):
-        return integrate.step(state, jnp.asarray(0.025), jnp.asarray(1.0), physics, numerics, rule, True)
+        return integrate.make_step(physics, numerics, rule)(state, jnp.asarray(0.025), jnp.asarray(1.0))
 
     mirror = jaxves.Numerics(n=n, dt=0.025, symmetry="mirror")
 

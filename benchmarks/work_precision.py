@@ -4,12 +4,10 @@ Cases: UP(t_m) at beta = 2 (preset up-tm, t_end 44) and DC at beta = 4.6,
 chi = 0.02 (preset conservation-beta4.6, t_end = t_m = 10.5), both from the
 stress-free start. Grid: n in {16, 24, 32, 48} x dt in {0.2, 0.1, 0.05,
 0.025, 0.0125} x scheme in {sbdf1, sbdf2}; sbdf2 also at dt = 0.00625,
-0.003125, 0.0015625 for n in {24, 32} (--ext-dts, --ext-ns); and, at n = 32
-(--restart-ns), 'sbdf2-restart': sbdf2 whose multistep history this script drops at every
-pulse switch (the first step of each segment is an SBDF1 step). Since commit
-09b2500 jaxves.integrate restarts by itself where the level jumps, so the two
-must agree exactly (a check of that restart); before it, sbdf2 was only
-first order for UP(t_m) (measured slope 0.97 of the max AR error).
+0.003125, 0.0015625 for n in {24, 32} (--ext-dts, --ext-ns). The step restarts
+with SBDF1 by itself where the field level jumps (before that, sbdf2 was only
+first order for UP(t_m): measured slope 0.97 of the max AR error;
+benchmarks/restart_order.py).
 
 Reference: a Richardson extrapolation X_ref = X(h/2) + (X(h/2) - X(h))/(2^p - 1)
 of two sbdf2 runs at n = 32 (--ref-n), h = 0.00125 (--ref-dt), p = 1
@@ -27,14 +25,11 @@ onto each run's step times), |final AR - ref|, max over time of
 Temporal order: least-squares slope of log(error) against log(dt) at n = 32
 (spatially converged at these errors) against the reference, and pairwise.
 
-Cost: CPU time (time.process_time) of the runs without compile. Compiles are
-shared: one program per (n, scheme), for every dt and both cases. The
-program of ``jaxves.simulate`` depends on numerics.dt only through the
-number of steps per pulse segment, so this script drives the compiled chunk
-function ``jaxves.integrate.run_frames`` directly with a fixed static
-Numerics.dt and the step sizes of the requested dt (``Pulse.step_times``),
-exactly as simulate does; a check at start-up asserts that this reproduces
-``jaxves.simulate``. Dominated runs are skipped: sbdf1 at n >= 48 once its
+Cost: CPU time (time.process_time) of the runs without compile. Every run
+goes through ``jaxves.simulate`` (the core of ``jaxves.solve``); its compiled
+chunk depends on n and the scheme, not on dt (``integrate.make_step`` drops the
+step-planning fields of Numerics from the compiled step), so one compile per
+(n, scheme) serves every dt and both cases. Dominated runs are skipped: sbdf1 at n >= 48 once its
 error predicted from the previous (twice larger) dt by first order exceeds
 three times the sbdf2 error at the same n and dt (equal cost per step, so
 sbdf1 would cost twice as much for a larger error).
@@ -62,76 +57,33 @@ import math  # noqa: E402
 import platform  # noqa: E402
 import sys  # noqa: E402
 import time  # noqa: E402
+import warnings  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import integrate, presets, quadrature, validate  # noqa: E402
-from jaxves.geometry import area, aspect_ratio, volume, with_resolution  # noqa: E402
+from jaxves import presets, validate  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 CASES = {"UP(t_m) beta=2": "up-tm", "DC beta=4.6 chi=0.02": "conservation-beta4.6"}
-STATIC_DT = 0.05  # the Numerics.dt of the compiled program (unused by the step itself)
-STEPS_PER_FRAME, FRAMES_PER_CHUNK = 4, 25
+STEPS_PER_CHUNK = 100
 
 
-def run_fixed(shape, physics, pulse, t_end, n, dt, scheme, restart=False):
-    """Per-step t, AR, TMP at the north pole, area, volume of a run (dict of numpy arrays), CPU and wall time.
-
-    restart: drop the sbdf2 history at every pulse switch (dt_prev = inf, so the first step of each
-    segment is an SBDF1 step), by running the segments one after the other.
-    """
-    import equinox as eqx
-
-    shape = with_resolution(shape, n)
-    # as jaxves.simulate: the mirror-symmetric path for symmetric shapes, graded steps after every switch
-    numerics = integrate.resolve_symmetry(shape, jaxves.Numerics(n=n, dt=STATIC_DT, scheme=scheme))
-    ramp = jaxves.Numerics(n=n, dt=dt, scheme=scheme).ramp()
-    n_steps = pulse.steps(t_end, dt, ramp)
-    _, dts, levels = pulse.step_times(t_end, n_steps, ramp)
-    dts, levels = np.asarray(dts), np.asarray(levels)
-    total = int(sum(n_steps))
-    chunk = STEPS_PER_FRAME * FRAMES_PER_CHUNK
-    bounds = np.cumsum((0,) + tuple(n_steps)) if restart else np.array([0, total])
-    rule = quadrature.rule(n, numerics.nodes_per_panel, numerics.panel_order)
-    unit = physics.is_unit_viscosity_ratio()
-    state = integrate.initial_state(shape)
-    keys = ("t", "aspect_ratio", "tmp_pole", "area", "volume")
-    out = {"t": [np.zeros(1)], "aspect_ratio": [np.atleast_1d(float(aspect_ratio(shape)))],
-           "tmp_pole": [np.zeros(1)], "area": [np.atleast_1d(float(area(shape)))],
-           "volume": [np.atleast_1d(float(volume(shape)))]}
+def run_fixed(shape, physics, pulse, t_end, n, dt, scheme):
+    """Per-step t, AR, TMP at the north pole, area, volume of a run (dict of numpy arrays), CPU and wall time."""
+    numerics = jaxves.Numerics(n=n, dt=dt, scheme=scheme)
     c0, w0 = time.process_time(), time.perf_counter()
-    for a, b in zip(bounds[:-1], bounds[1:]):
-        if b <= a:
-            continue
-        if restart:
-            state = eqx.tree_at(lambda s_: s_.dt_prev, state, jnp.asarray(jnp.inf, dtype=jnp.float64))
-        seg_dts, seg_lv = dts[a:b], levels[a:b]
-        chunks = -(-(b - a) // chunk)
-        pad = chunks * chunk - (b - a)
-        seg_dts = np.concatenate([seg_dts, np.zeros(pad)]).reshape(chunks, FRAMES_PER_CHUNK, STEPS_PER_FRAME)
-        seg_lv = np.concatenate([seg_lv, np.zeros(pad)]).reshape(chunks, FRAMES_PER_CHUNK, STEPS_PER_FRAME)
-        for c in range(chunks):
-            state, (sc, _) = integrate.run_frames(state, jnp.asarray(seg_dts[c]), jnp.asarray(seg_lv[c]), physics,
-                                                  numerics, rule, unit)
-            keep = slice(0, min(chunk, (b - a) - c * chunk))
-            for k in keys:
-                out[k].append(np.ravel(np.asarray(sc[k]))[keep])
-            if int(state.status) != 0:
-                break
-        if int(state.status) != 0:
-            break
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # a failed run is reported in the table
+        res = jaxves.simulate(shape, physics, pulse, t_end, numerics, save_every=t_end, throw=False,
+                              steps_per_chunk=STEPS_PER_CHUNK)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    res = {k: np.concatenate(v)[: total + 1] for k, v in out.items()}
-    status = int(state.status)
-    if status:
-        good = np.nonzero(np.diff(res["t"]) > 0)[0]
-        last = int(good[-1] + 1) if good.size else 0
-        res = {k: v[: last + 1] for k, v in res.items()}
-        res["message"] = f"stopped at t = {float(state.fail_time):.4g}: {integrate.STATUS_MESSAGES[status]}"
-    res.update(status=status, cpu=cpu, wall=wall, steps=total)
-    return res
+    out = {k: np.asarray(getattr(res, k)) for k in ("t", "aspect_ratio", "tmp_pole", "area", "volume")}
+    if res.status:
+        out["message"] = res.message
+    out.update(status=res.status, cpu=cpu, wall=wall, steps=res.metadata["steps"])
+    return out
 
 
 def richardson(fine, coarse, order):
@@ -181,18 +133,6 @@ def fit(sel):
                 dts=[r["dt"] for r in tail])
 
 
-def check_against_simulate(shape, physics, pulse, log):
-    """The fixed-program driver must reproduce jaxves.simulate (n = 16, a short UP run)."""
-    n, dt, t_end = 16, 0.1, 2.0
-    a = run_fixed(shape, physics, pulse, t_end, n, dt, "sbdf2")
-    b = jaxves.simulate(shape, physics, pulse, t_end, numerics=jaxves.Numerics(n=n, dt=dt, scheme="sbdf2"),
-                        save_every=dt, throw=False)
-    diff = float(np.max(np.abs(a["aspect_ratio"] - np.asarray(b.aspect_ratio))))
-    log(f"check: fixed-program driver vs jaxves.simulate, max |AR diff| = {diff:.2e}")
-    assert a["aspect_ratio"].shape == np.asarray(b.aspect_ratio).shape and diff < 1e-10, diff
-    return diff
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ns", type=int, nargs="*", default=[16, 24, 32, 48])
@@ -200,8 +140,6 @@ def main(argv=None):
     ap.add_argument("--schemes", nargs="*", default=["sbdf1", "sbdf2"])
     ap.add_argument("--ext-dts", type=float, nargs="*", default=[0.00625, 0.003125, 0.0015625])
     ap.add_argument("--ext-ns", type=int, nargs="*", default=[24, 32])
-    ap.add_argument("--restart-ns", type=int, nargs="*", default=[32],
-                    help="n values for the 'sbdf2-restart' check (identical to sbdf2 since commit 09b2500)")
     ap.add_argument("--ref-n", type=int, default=32)
     ap.add_argument("--ref-dt", type=float, default=0.00125, help="Richardson from ref-dt and ref-dt/2")
     ap.add_argument("--richardson-order", type=float, default=1.0,
@@ -219,7 +157,7 @@ def main(argv=None):
         return replot(args)
     if args.quick:
         args.ns, args.dts, args.ref_n, args.ref_dt = [16, 24], [0.2, 0.1, 0.05], 24, 0.0125
-        args.ext_dts, args.ext_ns, args.restart_ns, args.check_n, args.check_dt = [0.025], [24], [24], 32, 0.025
+        args.ext_dts, args.ext_ns, args.check_n, args.check_dt = [0.025], [24], 32, 0.025
         args.order_n, args.t_end_cap, args.out = 24, 12.0, "/tmp/work_precision"
     os.makedirs(args.out, exist_ok=True)
     log = lambda s: print(s, flush=True)  # noqa: E731
@@ -234,22 +172,20 @@ def main(argv=None):
         cases[label] = dict(preset=p, physics=validate.physics_of(p), pulse=p.pulse, t_end=t_end,
                             shape=validate.initial_shape(p, 64))
     first = next(iter(cases.values()))
-    check_diff = check_against_simulate(first["shape"], first["physics"], first["pulse"], log)
 
     compile_cost = {}
 
     def warm(n, scheme):
         if (n, scheme) not in compile_cost:
             c = first
-            r = run_fixed(c["shape"], c["physics"], c["pulse"], STEPS_PER_FRAME * FRAMES_PER_CHUNK * 0.01, n, 0.01, scheme)
+            r = run_fixed(c["shape"], c["physics"], c["pulse"], STEPS_PER_CHUNK * 0.01, n, 0.01, scheme)
             compile_cost[(n, scheme)] = (r["cpu"], r["wall"])
             log(f"compile n={n} {scheme}: {r['cpu']:.1f} s CPU, {r['wall']:.1f} s wall")
 
     def run(label, n, dt, scheme):
-        base = "sbdf2" if scheme == "sbdf2-restart" else scheme
-        warm(n, base)
+        warm(n, scheme)
         c = cases[label]
-        r = run_fixed(c["shape"], c["physics"], c["pulse"], c["t_end"], n, dt, base, restart=scheme == "sbdf2-restart")
+        r = run_fixed(c["shape"], c["physics"], c["pulse"], c["t_end"], n, dt, scheme)
         log(f"  {label:<22} n={n:<3} dt={dt:<9g} {scheme}: {r['steps']} steps, {r['cpu']:.1f} s CPU, "
             f"{r['wall']:.1f} s wall" + (f"  [{r['message']}]" if r["status"] else ""))
         return r
@@ -276,16 +212,11 @@ def main(argv=None):
                 plan.append((n, dt, scheme))
         if n in args.ext_ns:
             plan += [(n, dt, "sbdf2") for dt in sorted(args.ext_dts, reverse=True)]
-    for n in args.restart_ns:
-        plan += [(n, dt, "sbdf2-restart") for dt in sorted(set(args.dts) | set(args.ext_dts), reverse=True)]
 
     rows = []
     for label in cases:
         ref = refs[label]
-        switches = int(cases[label]["pulse"].n_switches)
         for n, dt, scheme in plan:
-            if scheme == "sbdf2-restart" and switches == 0:
-                continue  # identical to sbdf2 without switches
             row = dict(case=label, n=n, dt=dt, scheme=scheme)
             prev = [r for r in rows if r["case"] == label and r["n"] == n and r["scheme"] == scheme
                     and abs(r["dt"] - 2 * dt) < 1e-12 and not r.get("skipped")]
@@ -306,7 +237,7 @@ def main(argv=None):
     # orders at order_n against the reference
     orders = {}
     for label in cases:
-        for scheme in list(args.schemes) + (["sbdf2-restart"] if args.restart_ns else []):
+        for scheme in args.schemes:
             sel = sorted([r for r in rows if r["case"] == label and r["scheme"] == scheme and r["n"] == args.order_n
                           and not r.get("skipped") and r["status"] == 0], key=lambda r: -r["dt"])
             if not sel:
@@ -330,7 +261,7 @@ def main(argv=None):
                   and r["ar_err"] <= tol]
             best = min(ok, key=lambda r: r["cpu"]) if ok else None
             est = {}
-            for scheme in ("sbdf2", "sbdf2-restart"):
+            for scheme in ("sbdf2",):
                 f = orders.get((label, scheme), {}).get("fit")
                 if f:
                     dt_need = (tol / f["C"]) ** (1.0 / f["p"])
@@ -345,7 +276,7 @@ def main(argv=None):
                 reference=dict(n=args.ref_n, dt=args.ref_dt / 2, coarse_dt=args.ref_dt, scheme="sbdf2",
                                order=args.richardson_order,
                                method=f"Richardson X(h/2) + (X(h/2) - X(h))/(2^{args.richardson_order:g} - 1)"),
-                t_end={k: c["t_end"] for k, c in cases.items()}, check_vs_simulate=check_diff,
+                t_end={k: c["t_end"] for k, c in cases.items()},
                 compile={f"n={n} {s}": v for (n, s), v in compile_cost.items()},
                 total_cpu_s=total_cpu, total_wall_s=total_wall)
     with open(os.path.join(args.out, "work_precision.json"), "w") as fh:
@@ -383,18 +314,18 @@ def figure(rows, cases, args, path):
         fig = Figure(figsize=(9.5, 6.8), layout="constrained")
         FigureCanvasAgg(fig)
         axes = fig.subplots(2, len(cases), squeeze=False)
-        styles = (("sbdf1", "--", "s", None), ("sbdf2", "-", "o", None), ("sbdf2-restart", ":", "^", "k"))
+        styles = (("sbdf1", "--", "s", None), ("sbdf2", "-", "o", None))
         for j, label in enumerate(cases):
             for i, (key, name) in enumerate((("ar_err", r"max$_t$ |AR $-$ AR$_{ref}$|"),
                                             ("tmp_err", r"max$_t$ |TMP$_{pole}$ $-$ ref|"))):
                 ax = axes[i, j]
-                for k, n in enumerate(sorted(set(args.ns) | set(args.restart_ns))):
+                for k, n in enumerate(sorted(args.ns)):
                     for scheme, ls, mk, colour in styles:
                         sel = sorted([r for r in rows if r["case"] == label and r["n"] == n and r["scheme"] == scheme
                                       and not r.get("skipped") and r["status"] == 0], key=lambda r: r["cpu"])
                         if sel:
                             ax.loglog([r["cpu"] for r in sel], [max(r[key], 1e-16) for r in sel], ls=ls, marker=mk,
-                                      ms=3.5, color=colour or f"C{sorted(set(args.ns) | set(args.restart_ns)).index(n)}",
+                                      ms=3.5, color=colour or f"C{sorted(args.ns).index(n)}",
                                       label=f"n={n} {scheme}")
                 if key == "ar_err":
                     for tol in (1e-2, 1e-3, 1e-4):
@@ -424,12 +355,9 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
          "see 'Accuracy of the reference'). Errors: max over time of "
          "|AR - AR_ref| (reference interpolated onto the run's step times), |final AR - ref|, max over time of "
          "|TMP_pole - ref|; drifts are max over the run of |A/A0 - 1|, |V/V0 - 1|. CPU = time.process_time of the "
-         "run, compile excluded (one compiled program per (n, scheme), reused for every dt and both cases; driver "
-         f"checked against jaxves.simulate: max |AR diff| {meta['check_vs_simulate']:.1e}). 'sbdf2-restart' = sbdf2 "
-         "with the multistep history dropped by this script at each pulse switch (first step of every segment is "
-         "SBDF1), run segment by segment; jaxves.integrate restarts by itself where the level jumps (commit 09b2500), "
-         "so the two agree exactly. Before that commit sbdf2 was first order here (slope 0.97 of the max AR error "
-         "for UP(t_m), first run of this script). End times: "
+         "run, compile excluded (runs through jaxves.simulate; one compiled program per (n, scheme), reused for "
+         "every dt and both cases). The step restarts with SBDF1 where the level jumps; before that, sbdf2 was "
+         "first order here (slope 0.97 of the max AR error for UP(t_m)). End times: "
          + ", ".join(f"{k}: {v:g}" for k, v in meta["t_end"].items()) + ".", "",
          "## Cheapest settings for a target max |AR - AR_ref|", "",
          "| case | target | n | dt | scheme | CPU s | max AR err | final AR err | TMP err | max dA/A | max dV/V |",

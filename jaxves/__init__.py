@@ -1,9 +1,14 @@
-"""jaxves: differentiable electrohydrodynamics of deflated vesicles in pulsed DC fields."""
+"""jaxves: differentiable electrohydrodynamics of deflated vesicles in pulsed DC fields.
+
+``jaxves.solve`` is the one pure entry point (jit, vmap, grad); ``jaxves.simulate``
+the host-side convenience around the same core (progress, chunks, partial results).
+"""
 from .config import Numerics, Physics
 from .geometry import Shape, sphere, spheroid
 
 __version__ = "0.1.0"
 from . import pulses
 from .diagnostics import Result
-from .integrate import SimulationError, simulate
-from .shapes import stress_free_shape
+from .driver import SimulationError, simulate
+from .shapes import initial_shape, stress_free_shape
+from .solver import SaveAt, Solution, plan_steps, solve

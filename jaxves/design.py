@@ -29,7 +29,7 @@ Workflow
 Derivatives
 -----------
 Every segment of a pulse is integrated with ``dt = length / n_steps`` for a
-static ``n_steps`` (``integrate.trajectory``), so the outcome is a smooth
+static ``n_steps`` (``jaxves.solve``), so the outcome is a smooth
 function of switch times, widths, levels and physical parameters. Two modes:
 
 * ``mode="forward"`` (jacfwd): cost ~ p tangent passes for p scalar
@@ -39,9 +39,9 @@ function of switch times, widths, levels and physical parameters. Two modes:
   tangent ~4 ms, with two ~7.5 ms, and a reverse-mode step (checkpointed, so
   recomputed once) ~20-30 ms; forward mode also compiles 3-5x faster.
 * ``mode="reverse"`` (value_and_grad): cost independent of p; with
-  ``Experiment.checkpoint`` (default) the frame loop is ``jax.checkpoint``-ed,
-  so memory grows like frames + steps_per_frame (~ 2 sqrt(steps) with the
-  default frame size) instead of like the number of steps: the tape of one
+  ``Experiment.checkpoint_every`` (default round(sqrt(steps))) the steps are
+  ``jax.checkpoint``-ed in groups, so memory grows like groups + steps per group
+  (~ 2 sqrt(steps)) instead of like the number of steps: the tape of one
   step is ~8 MiB at n = 16 (benchmarks/bench_gradient_memory.py).
 
 Float64 must be enabled by the caller (``jax.config.update("jax_enable_x64", True)``).
@@ -58,11 +58,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import integrate
 from ._checks import require_x64
 from .config import Numerics, Physics
 from .diagnostics import legendre_modes
-from .geometry import Shape, aspect_ratio, with_resolution
+from .geometry import Shape, aspect_ratio
+from .shapes import initial_shape
+from .solver import SaveAt, Solution, plan_steps, prepare, solve
 
 __all__ = [
     "Experiment",
@@ -95,22 +96,30 @@ __all__ = [
 class Outcome(eqx.Module):
     """Everything an objective may use from one simulation.
 
-    state: final integrate.State (``state.shape`` is the final Shape).
-    scalars: per-step time series, dict of arrays (steps,) (padded steps
-        repeat the last state and have dt = 0): t, aspect_ratio, pole_ratio,
-        tmp_pole, area, volume, energy, level.
-    frames: per-frame fields, dict of arrays (frames, n+1) (r, z, phi,
-        tension, tau_n, tau_t) and t (frames,).
-    dt: step sizes (steps,), 0 on padded steps.
-    physics, pulse: the inputs (their leaves may be tracers).
+    solution: the jaxves.Solution of the run (per-step scalars in ``solution.steps``,
+        node fields at the experiment's frame times in ``solution.frames``).
+    dt: step sizes (steps,); physics, pulse: the inputs (their leaves may be tracers).
     """
 
-    state: Any
-    scalars: dict
-    frames: dict
+    solution: Solution
     dt: jax.Array
     physics: Physics
     pulse: Any
+
+    @property
+    def state(self):
+        """The final integrator State (``state.shape`` is the final Shape)."""
+        return self.solution.state
+
+    @property
+    def scalars(self) -> dict:
+        """Per-step time series {'t', aspect_ratio, pole_ratio, tmp_pole, ...: (steps,)}."""
+        return self.solution.steps
+
+    @property
+    def frames(self) -> dict:
+        """Node fields {r, z, tmp, tension, tau_n, tau_t: (frames, n+1)} at the ends of Experiment.frame_steps."""
+        return self.solution.frames
 
     @property
     def final_shape(self) -> Shape:
@@ -119,11 +128,11 @@ class Outcome(eqx.Module):
     @property
     def status(self):
         """integrate.STATUS_* code (0 = ok)."""
-        return self.state.status
+        return self.solution.status
 
     @property
     def mask(self):
-        """True on real (non-padded) steps."""
+        """True on steps of positive length."""
         return self.dt > 0
 
 
@@ -132,19 +141,21 @@ class Experiment(eqx.Module):
 
     shape: initial Shape at numerics.n nodes; numerics: jaxves.Numerics;
     t_end: end time; n_steps: steps per pulse segment (static tuple, one entry
-    per segment of the pulses it will run); steps_per_frame: inner steps per
-    checkpointed frame; checkpoint: jax.checkpoint the frame loop (reverse
-    mode memory ~ frames + steps_per_frame); unit_viscosity_ratio: lam == 1
-    (no double layer; must be False if lam is a design parameter).
+    per segment of the pulses it will run); frame_steps: indices of the steps at
+    whose ends the node fields are saved (``Outcome.frames``: their times move
+    with the steps, so objectives of the frames are smooth in the pulse times);
+    checkpoint_every: steps per reverse-mode checkpoint (memory ~ steps /
+    checkpoint_every + checkpoint_every).
+    The viscosity ratio follows the physics (``jaxves.solve``): lam == 1 known
+    concretely skips the double layer, a traced lam (a design parameter) never does.
     """
 
     shape: Shape
     numerics: Numerics
     t_end: float = eqx.field(static=True)
     n_steps: tuple = eqx.field(static=True)
-    steps_per_frame: int = eqx.field(static=True, default=1)
-    checkpoint: bool = eqx.field(static=True, default=True)
-    unit_viscosity_ratio: bool = eqx.field(static=True, default=True)
+    frame_steps: tuple = eqx.field(static=True, default=())
+    checkpoint_every: int = eqx.field(static=True, default=1)
 
     @property
     def total_steps(self) -> int:
@@ -157,45 +168,39 @@ class Experiment(eqx.Module):
         return (ends - starts) / jnp.maximum(jnp.asarray(self.n_steps, dtype=jnp.float64), 1.0)
 
     def run(self, physics: Physics, pulse) -> Outcome:
-        """Simulate (pure, jittable, differentiable in physics and pulse leaves)."""
+        """Simulate (pure, jittable, differentiable in physics and pulse leaves) through ``jaxves.solve``."""
         if pulse.n_segments != len(self.n_steps):
             raise ValueError(
                 f"Experiment.run: the pulse has {pulse.n_segments} segments but the experiment was built "
                 f"with n_steps for {len(self.n_steps)} ({self.n_steps}); build it from a pulse of the same kind"
             )
-        state, (scalars, frames) = integrate.trajectory(
-            self.shape, physics, pulse, self.t_end, self.n_steps, self.numerics,
-            steps_per_frame=self.steps_per_frame, unit_viscosity_ratio=self.unit_viscosity_ratio,
-            checkpoint=self.checkpoint)
         _, dts, _ = pulse.step_times(self.t_end, self.n_steps, self.numerics.ramp())
-        n_total = scalars["t"].size
-        dts = jnp.concatenate([dts, jnp.zeros(n_total - dts.shape[0])])
-        flat = {k: v.reshape(-1) for k, v in scalars.items()}
-        return Outcome(state=state, scalars=flat, frames=frames, dt=dts, physics=physics, pulse=pulse)
+        frame_ts = jnp.cumsum(dts)[jnp.asarray(self.frame_steps, dtype=int)]
+        sol = solve(self.shape, physics, pulse, self.t_end, self.numerics,
+                    SaveAt(frames=frame_ts, steps=True), n_steps=self.n_steps,
+                    checkpoint_every=self.checkpoint_every)
+        return Outcome(solution=sol, dt=dts, physics=physics, pulse=pulse)
 
 
 def experiment(physics: Physics, pulse, t_end: float, numerics: Numerics | None = None, *,
                shape: Shape | None = None, branch: str = "prolate", n_steps: tuple | None = None,
-               cover=(), steps_per_frame: int | None = None, checkpoint: bool = True,
-               unit_viscosity_ratio: bool | None = None) -> Experiment:
+               cover=(), checkpoint_every: int | None = None, frames: int | None = None) -> Experiment:
     """Build an :class:`Experiment` (concrete inputs; runs no simulation).
 
     Arguments:
-        physics: template jaxves.Physics (its nu sets the default initial shape;
-            lam == 1 sets unit_viscosity_ratio).
+        physics: template jaxves.Physics (its nu sets the default initial shape).
         pulse: template pulse (its kind fixes the number of segments).
         t_end: end time of every run.
         numerics: jaxves.Numerics (default Numerics(n=16, dt=0.1)).
-        shape: initial shape (resampled to numerics.n); default the
-            stress-free shape of ``branch`` at physics.nu.
-        n_steps: static steps per segment; default ``pulse.steps(t_end, dt, numerics.ramp())``,
-            elementwise max with every pulse in ``cover`` (give the extreme
-            pulses of a design range so that no segment's dt grows much
-            beyond numerics.dt when switch times move).
-        steps_per_frame: steps per checkpointed frame; default
-            round(sqrt(total steps)), which minimises frames + steps_per_frame.
-        checkpoint: checkpoint the frame loop (reverse-mode memory bound).
-        unit_viscosity_ratio: default physics.is_unit_viscosity_ratio().
+        shape: initial shape (resampled to numerics.n); default
+            ``initial_shape(physics.nu, numerics.n, branch=branch)``.
+        n_steps: static steps per segment; default ``plan_steps(pulse, t_end, numerics, cover)``
+            (give the extreme pulses of a design range in ``cover`` so that no
+            segment's dt grows much beyond numerics.dt when switch times move).
+        checkpoint_every: steps per reverse-mode checkpoint; default
+            round(sqrt(total steps)), which minimises the memory.
+        frames: number of frames (``Outcome.frames``) at the ends of equally spaced steps,
+            the last one included; default round(sqrt(total steps)).
     Raises: ValueError for inconsistent inputs.
     """
     require_x64()
@@ -205,33 +210,23 @@ def experiment(physics: Physics, pulse, t_end: float, numerics: Numerics | None 
     t_end = float(t_end)
     if not math.isfinite(t_end) or t_end <= 0:
         raise ValueError(f"t_end must be a finite number > 0, got {t_end!r}")
-    if n_steps is None:
-        counts = np.asarray(pulse.steps(t_end, numerics.dt, numerics.ramp()))
-        for other in cover:
-            if other.n_segments != pulse.n_segments:
-                raise ValueError("experiment: every pulse in cover must have as many segments as pulse")
-            counts = np.maximum(counts, np.asarray(other.steps(t_end, numerics.dt, numerics.ramp())))
-        n_steps = tuple(int(c) for c in counts)
-    n_steps = tuple(int(c) for c in n_steps)
+    n_steps = plan_steps(pulse, t_end, numerics, cover) if n_steps is None else tuple(int(c) for c in n_steps)
     if len(n_steps) != pulse.n_segments or min(n_steps) < 0 or sum(n_steps) == 0:
         raise ValueError(f"n_steps = {n_steps} must have {pulse.n_segments} entries >= 0 with a positive sum")
-    total = sum(n_steps)
-    if steps_per_frame is None:
-        steps_per_frame = max(1, int(round(math.sqrt(total))))
-    steps_per_frame = int(steps_per_frame)
-    if steps_per_frame < 1:
-        raise ValueError(f"steps_per_frame must be >= 1, got {steps_per_frame}")
+    default = max(1, int(round(math.sqrt(sum(n_steps)))))
+    checkpoint_every = default if checkpoint_every is None else int(checkpoint_every)
+    if checkpoint_every < 1:
+        raise ValueError(f"checkpoint_every must be >= 1, got {checkpoint_every}")
+    frames = default if frames is None else int(frames)
+    if frames < 1:
+        raise ValueError(f"frames must be >= 1, got {frames}")
     if shape is None:
-        from .shapes import stress_free_shape
-
-        shape = stress_free_shape(float(physics.nu), branch, n=max(numerics.n, 32))
-    shape = with_resolution(shape, numerics.n)
-    numerics = integrate.resolve_symmetry(shape, numerics)
-    if unit_viscosity_ratio is None:
-        unit_viscosity_ratio = physics.is_unit_viscosity_ratio()
-    return Experiment(shape=shape, numerics=numerics, t_end=t_end, n_steps=n_steps,
-                      steps_per_frame=steps_per_frame, checkpoint=bool(checkpoint),
-                      unit_viscosity_ratio=bool(unit_viscosity_ratio))
+        shape = initial_shape(float(physics.nu), numerics.n, branch=branch)
+    shape, numerics = prepare(shape, numerics)
+    total = sum(n_steps)
+    frame_steps = tuple(sorted({int(round(k * total / frames)) - 1 for k in range(1, frames + 1)}))
+    return Experiment(shape=shape, numerics=numerics, t_end=t_end, n_steps=n_steps, frame_steps=frame_steps,
+                      checkpoint_every=checkpoint_every)
 
 
 # ----------------------------------------------------------------------------
@@ -271,7 +266,7 @@ def _tmp_samples(out: Outcome, where: str):
     if where == "pole":
         return jnp.abs(out.scalars["tmp_pole"]), out.mask
     if where == "membrane":
-        phi = jnp.abs(out.frames["phi"])
+        phi = jnp.abs(out.frames["tmp"])
         return phi.reshape(-1), jnp.ones(phi.size, dtype=bool)
     raise ValueError(f"where must be 'pole' or 'membrane', got {where!r}")
 

@@ -1,4 +1,4 @@
-"""Capacitor-membrane electrostatics (seed Sec. II, eq. pot; DESIGN.md section 1).
+"""Capacitor-membrane electrostatics (the seed paper's Sec. II, its potential equation).
 
 Laplace inside and outside, phi -> -e z far away (e the pulse amplitude), and on
 the membrane (n outward): phi_i - phi_e = phi_m (given), sigma_r E_n,i = E_n,e.
@@ -133,11 +133,12 @@ def solve(shape: Shape, phi_m, amplitude, physics, numerics=None) -> ElectricSta
         raise ValueError(f"phi_m must have shape {shape.r.shape} (one value per node), got {phi_m.shape}")
     numerics = Numerics(n=shape.n) if numerics is None else numerics
     rule = quadrature.rule(shape.n, numerics.nodes_per_panel, numerics.panel_order)
-    return _solve_jit(shape, phi_m, jnp.asarray(amplitude, dtype=jnp.float64), physics, rule)
+    return solve_with_rule(shape, phi_m, jnp.asarray(amplitude, dtype=jnp.float64), physics, rule)
 
 
 @jax.jit
-def _solve_jit(shape, phi_m, amplitude, physics, rule):
+def solve_with_rule(shape, phi_m, amplitude, physics, rule):
+    """The electric solution for a given TMP phi_m at field amplitude ``amplitude`` (the unchecked, jitted core of ``solve`` for a quadrature rule)."""
     geo = geometry(shape)
     op = operator(shape, physics, rule, geo)
     return fields(shape, phi_m, amplitude, physics, op, geo)

@@ -141,7 +141,7 @@ def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jaco
                 + weights[2] * design.tmp_integral(out) + weights[3] * design.field_energy(out)
                 + weights[4] * design.mode_distance(out, target_modes))
 
-    assert exp.checkpoint and exp.steps_per_frame > 1
+    assert exp.checkpoint_every > 1
     (value, grad) = design.value_and_grad(scalar, mode="reverse")(_p())
     for k in PARAMS:
         fwd = float(jnp.dot(weights, forward_jacobian[k]))
@@ -155,7 +155,7 @@ def test_experiment_validation(exp):
     # window 0.38 gives growth 1 + 0.095 / 0.38 = 1.25 at dt = 0.1: these segments are shorter than the default window)
     assert exp.n_steps == (22, 21, 24)
     assert exp.total_steps == 67
-    assert exp.steps_per_frame == 8  # round(sqrt(67))
+    assert exp.checkpoint_every == 8  # round(sqrt(67))
     with pytest.raises(ValueError, match="segments"):
         exp.run(jaxves.Physics(), pulses.unipolar(1.0))
     with pytest.raises(ValueError, match="t_end"):

@@ -43,17 +43,19 @@ def test_dc_beta2_short_run_conserves_and_deforms_oblate():
     assert 0 < float(res.tmp_pole[-1]) < 1.5
 
 
-def test_simulate_and_pure_trajectory_agree(start16):
+def test_simulate_and_pure_solve_agree(start16):
+    """simulate (host chunks) and jit(solve) run the same core: per-step scalars and frames agree."""
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     num = jaxves.Numerics(n=16, dt=0.05)
     pulse = pulses.unipolar(1.0)
-    res = jaxves.simulate(start16, phys, pulse, 2.0, num, save_every=0.5)
-    state, (scalars, frames) = jax.jit(
-        lambda p: integrate.trajectory(start16, p, pulse, 2.0, pulse.steps(2.0, 0.05, num.ramp()), num,
-                                    steps_per_frame=10))(phys)
-    np.testing.assert_allclose(state.r, res.shapes[-1, 0], atol=1e-12)
-    steps = res.aspect_ratio.size - 1  # the scan pads the last frame with dt = 0 no-op steps
-    np.testing.assert_allclose(np.ravel(scalars["aspect_ratio"])[:steps], res.aspect_ratio[1:], atol=1e-12)
+    res = jaxves.simulate(start16, phys, pulse, 2.0, num, save_every=0.5, frames_per_chunk=2)
+    n_steps = jaxves.plan_steps(pulse, 2.0, num)
+    sol = jax.jit(lambda p: jaxves.solve(start16, p, pulse, 2.0, num, jaxves.SaveAt(frames=res.frame_t, steps=True),
+                                         n_steps=n_steps))(phys)
+    np.testing.assert_allclose(sol.state.r, res.shapes[-1, 0], atol=1e-12)
+    np.testing.assert_allclose(sol.steps["aspect_ratio"], res.aspect_ratio[1:], atol=1e-12)
+    np.testing.assert_allclose(sol.frames["z"], res.shapes[:, 1], atol=1e-12)
+    np.testing.assert_allclose(res.frame_t, np.arange(5) * 0.5, atol=0)  # frames at the exact times
 
 
 @pytest.mark.parametrize("scheme,order", [("sbdf1", 1.0), ("sbdf2", 2.0)])
@@ -109,9 +111,9 @@ def test_field_free_shortcut_matches_general_path(start16):
     """With the field off and phi_m = 0 the electric solve is skipped; a vanishing field through the full path agrees."""
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     num = jaxves.Numerics(n=16, dt=0.05)
-    rule = integrate.quadrature.rule(16)
     state = integrate.initial_state(start16)
-    step = jax.jit(lambda lv: integrate.step(state, 0.05, lv, phys, num, rule, True)[0])
+    stepper = integrate.make_step(phys, num)
+    step = jax.jit(lambda lv: stepper(state, 0.05, lv)[0])
     skipped, general = step(0.0), step(1e-150)
     np.testing.assert_allclose(skipped.r, general.r, atol=1e-14)
     np.testing.assert_allclose(skipped.z, general.z, atol=1e-14)

@@ -1,0 +1,189 @@
+"""``simulate``: the convenient host-side driver around the core of ``jaxves.solve``.
+
+It runs the same compiled core (``solver.advance``: the same step, the same dense
+output) in chunks of frames, so that it can show progress, hand every finished
+chunk to a callback (incremental saving) and stop with the partial result when a
+run goes unstable. Frames are saved at the exact times k * save_every (dense
+output, not the nearest step) and at t_end; the scalars at every step.
+"""
+from __future__ import annotations
+
+import warnings
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import outputs
+from ._checks import check_range, require_x64
+from .config import Numerics, Physics
+from .diagnostics import Result
+from .geometry import Shape, reduced_volume
+from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
+from .shapes import initial_shape
+from .solver import advance, plan_steps, prepare, start_fields
+
+__all__ = ["simulate", "SimulationError", "frame_times"]
+
+
+class SimulationError(RuntimeError):
+    """A run went unstable; ``result`` holds everything computed up to the failure."""
+
+    def __init__(self, message: str, result):
+        super().__init__(message)
+        self.result = result
+
+
+def frame_times(t_end: float, save_every: float) -> np.ndarray:
+    """The frame times after t = 0: every multiple of save_every up to t_end, and t_end."""
+    k = int(np.floor(t_end / save_every * (1 + 1e-12)))
+    times = save_every * np.arange(1, k + 1)
+    if not times.size or times[-1] < t_end * (1 - 1e-12):
+        times = np.append(times, t_end)
+    return np.minimum(times, t_end)
+
+
+def _chunks(step_ends: np.ndarray, times: np.ndarray, steps_per_chunk: int, frames_per_chunk: int):
+    """[(first step, end step, frame times)]: at most steps_per_chunk steps and frames_per_chunk
+    frames a chunk (a chunk with more frames ends with the step that covers its last one)."""
+    out, begin, done = [], 0, 0
+    while begin < step_ends.size:
+        end = min(begin + steps_per_chunk, step_ends.size)
+        t_last = step_ends[end - 1] * (1 + 1e-12) if end < step_ends.size else np.inf
+        count = int(np.searchsorted(times, t_last, side="right")) - done
+        if count > frames_per_chunk:
+            count = frames_per_chunk
+            end = int(np.searchsorted(step_ends, times[done + count - 1] * (1 - 1e-12))) + 1
+        out.append((begin, end, times[done:done + count]))
+        begin, done = end, done + count
+    return out
+
+
+@eqx.filter_jit
+def _start(stepper, shape, level):
+    """Initial state, history, node fields and scalars, and the reduced volume (one program)."""
+    state, hist, fields = start_fields(stepper, shape, level)
+    return state, hist, fields, outputs.scalars(shape.r, shape.z, state.phi, level), reduced_volume(shape)
+
+
+def _checked(shape, physics, numerics, t_end):
+    """(shape, physics with array leaves, numerics) after the checks made before any compile."""
+    require_x64()
+    numerics = Numerics() if numerics is None else numerics
+    if not isinstance(numerics, Numerics):
+        raise TypeError("numerics must be a jaxves.Numerics")
+    if not isinstance(physics, Physics):
+        raise TypeError("physics must be a jaxves.Physics")
+    check_range("t_end", t_end, 0.0, 1e6, low_open=True)
+    if shape is None:
+        shape = initial_shape(float(physics.nu), numerics.n)
+    if not isinstance(shape, Shape):
+        raise TypeError("shape must be a jaxves.Shape (e.g. jaxves.initial_shape(nu, n))")
+    shape, numerics = prepare(shape, numerics)
+    # array leaves, so that a new beta or chi reuses the compiled program
+    physics = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), physics)
+    return shape, physics, numerics
+
+
+def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, throw=True,
+             progress=None, steps_per_chunk=200, frames_per_chunk=25, on_chunk=None) -> Result:
+    """Simulate the electrohydrodynamics of a vesicle from ``shape`` until ``t_end`` (host driver).
+
+    Arguments:
+        shape: initial Shape (resampled to numerics.n), or None for
+            ``initial_shape(physics.nu, numerics.n)`` (stress-free prolate).
+        physics: jaxves.Physics; pulse: a jaxves.pulses.Pulse; t_end: end time.
+        numerics: jaxves.Numerics (n, dt, scheme, ...); defaults if None.
+        save_every: simulated time between saved frames (default t_end/200); frames
+            are computed at exactly these times (dense output) and at t_end.
+        throw: raise SimulationError (carrying the partial Result) if the run goes
+            unstable; otherwise warn and return the partial Result with status != 0.
+        progress: callable(t_done, t_end) called between chunks, or True for
+            ``jaxves.progress.ProgressBar`` on stderr.
+        steps_per_chunk, frames_per_chunk: at most this many steps and frames per compiled
+            chunk (the unit of progress and saving); the compiled chunk depends on these and
+            on numerics, not on dt, t_end or the pulse.
+        on_chunk: callable(partial_result) called after every chunk (incremental saving).
+    Returns: diagnostics.Result.
+    Raises: ValueError for bad input (before any compile); SimulationError.
+    """
+    shape, physics, numerics = _checked(shape, physics, numerics, t_end)
+    t_end = float(t_end)
+    save_every = t_end / 200 if save_every is None else float(save_every)
+    check_range("save_every", save_every, 0.0, low_open=True)
+    check_range("steps_per_chunk", steps_per_chunk, 1)
+    check_range("frames_per_chunk", frames_per_chunk, 1)
+    stepper = make_step(physics, numerics)
+    n_steps = plan_steps(pulse, t_end, numerics)
+    _, dts, levels = (np.asarray(x) for x in pulse.step_times(t_end, n_steps, numerics.ramp()))
+    level0 = jnp.asarray(levels[0])
+    state, hist, fields0, scalars0, nu_shape = _start(stepper, shape, level0)
+    if abs(float(nu_shape) - float(physics.nu)) > 1e-3:
+        warnings.warn(f"the initial shape has reduced volume {float(nu_shape):.4f}, physics.nu = {float(physics.nu):.4f}")
+    times = frame_times(t_end, save_every)
+    chunks = _chunks(np.cumsum(dts), times, int(steps_per_chunk), int(frames_per_chunk))
+    length = int(steps_per_chunk)
+    record = Record(scalars0, np.asarray(fields0), float(level0), dict(
+        pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
+        symmetry=numerics.symmetry, steps=int(dts.size)))
+    if progress is True:
+        from .progress import ProgressBar  # TODO(move to top when progress.py lands)
+    bar = ProgressBar(t_end) if progress is True else progress
+    for begin, end, group in chunks:
+        pad = length - (end - begin)
+        save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
+        state, hist, rows, row_levels, scalars = advance(
+            stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
+            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(save_ts), True, length)
+        record.add(scalars, end - begin, group, rows, row_levels)
+        status = int(state.status)
+        if bar is not None:
+            bar(float(state.t), t_end)
+        if on_chunk is not None:
+            on_chunk(record.result(status, float(state.fail_time)))
+        if status != STATUS_OK:
+            break
+    if progress is True:
+        bar.close()
+    result = record.result(status, float(state.fail_time))
+    if status != STATUS_OK and throw:
+        raise SimulationError(result.message, result)
+    if status != STATUS_OK:
+        warnings.warn(result.message)
+    return result
+
+
+class Record:
+    """The host-side record of a simulate run: per-step scalars and frames, chunk by chunk."""
+
+    def __init__(self, scalars0, fields0, level0, metadata):
+        self.steps = {k: [np.atleast_1d(np.asarray(v))] for k, v in dict(t=0.0, **scalars0).items()}
+        self.frame_t = [np.zeros(1)]
+        self.frames = [fields0[None]]
+        self.metadata = metadata
+
+    def add(self, scalars, real_steps, times, rows, row_levels):
+        """Append one chunk (its first ``real_steps`` steps and its frames at ``times``)."""
+        for k, v in scalars.items():
+            self.steps[k].append(np.asarray(v)[:real_steps])
+        self.frame_t.append(times)
+        self.frames.append(np.asarray(rows)[: times.size])
+
+    def result(self, status, fail_time) -> Result:
+        """The Result so far (a failed run: up to its last good step and the frames before it)."""
+        steps = {k: np.concatenate(v) for k, v in self.steps.items()}
+        t = steps["t"]
+        moving = np.nonzero(np.diff(t) > 0)[0]
+        valid = int(moving[-1] + 2) if moving.size else 1
+        steps = {k: v[:valid] for k, v in steps.items()}
+        frame_t, frames = np.concatenate(self.frame_t), np.concatenate(self.frames)
+        keep = np.isfinite(frames[:, 1, 0]) & (frame_t <= t[valid - 1] * (1 + 1e-12))
+        frame_t, frames = frame_t[keep], frames[keep]
+        node = {name: frames[:, i] for i, name in enumerate(outputs.NODE_NAMES)}
+        message = "ok" if status == STATUS_OK else f"stopped at t = {fail_time:.6g}: {STATUS_MESSAGES[status]}"
+        return Result(t=steps["t"], **{k: steps[k] for k in outputs.SCALAR_NAMES},
+                      frame_t=frame_t, shapes=np.stack([node["r"], node["z"]], axis=1), tmp=node["tmp"],
+                      tension=node["tension"], tau_n=node["tau_n"], tau_t=node["tau_t"], status=int(status),
+                      fail_time=float(fail_time), message=message, metadata=dict(self.metadata))
+

@@ -1,0 +1,337 @@
+"""The pure solver: ``solve(shape, physics, pulse, t_end, numerics, saveat) -> Solution``.
+
+``solve`` is one pure function of its array inputs: it works under ``jax.jit``,
+``jax.vmap`` (over Physics leaves, pulse parameters and initial shapes) and
+``jax.grad`` / ``jax.jacfwd``. Every layer of the package runs it or its core
+(``simulate`` runs the same core in chunks on the host; sweeps, pulse design,
+validation and the benchmarks call ``solve``).
+
+Steps are planned before tracing: ``plan_steps(pulse, t_end, numerics)`` gives the
+static number of steps per pulse segment (graded steps after every switch, then
+equal steps; ``jaxves.pulses``). Each segment is split in fixed proportions, so the
+result is a smooth function of the switch times. Under ``jit``/``vmap``/``grad``
+over pulse times, pass ``n_steps=plan_steps(...)`` computed from concrete pulses
+(for a range of pulses: ``plan_steps(pulse, t_end, numerics, cover=[longest, ...])``,
+the elementwise maximum, so that no segment's step grows much beyond numerics.dt).
+
+Dense output (``SaveAt(ts=...)``, ``SaveAt(frames=...)``): the values at a requested
+time t in (t_n, t_{n+1}] are the quadratic Lagrange interpolant through the step
+ends t_{n-1}, t_n, t_{n+1} (interpolation error O(dt^3), below the O(dt^2) global
+error of SBDF2), or the linear one through t_n, t_{n+1} where the scheme itself
+restarts (first step, a jump of the field level; O(dt^2), the order of the scheme).
+Where a step relabels the nodes (equal arclength), the two earlier step ends are
+carried to the new labels by the same spectral interpolation, so that the saved
+values are on the labels of the state (a frame at a step end is that step's state). Scalars at the requested times are
+computed from the interpolated shape and TMP.
+
+Reverse mode is checkpointed: the steps are scanned in groups of ``checkpoint_every``
+(default round(sqrt(steps))) under ``jax.checkpoint``, so memory grows like
+groups + steps per group instead of like the number of steps.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import electric, outputs
+from ._checks import check_range, is_concrete, require_x64
+from .config import Numerics, Physics
+from .geometry import Shape, with_resolution
+from .integrate import (STATUS_MESSAGES, STATUS_OK, State, StepFields, initial_state, make_step, relabelled_history,
+                        resolve_symmetry)
+
+__all__ = ["SaveAt", "Solution", "solve", "plan_steps"]
+
+
+class SaveAt(eqx.Module):
+    """What ``solve`` saves.
+
+    ts: times (sorted, in [0, t_end]) at which the scalar outputs (``outputs.SCALARS``:
+        aspect ratio, TMP at the pole, area, ...) are saved by dense output; default: t_end.
+    frames: times (sorted, in [0, t_end]) at which the node fields (``outputs.NODES``:
+        shape, TMP, tension, tractions) are saved by dense output; default: none
+        (``Solution.state`` holds the final shape and TMP).
+    steps: also save the scalar outputs at the end of every step (``Solution.steps``).
+    """
+
+    ts: jax.Array | None = None
+    frames: jax.Array | None = None
+    steps: bool = eqx.field(static=True, default=False)
+
+
+class Solution(eqx.Module):
+    """Output of ``solve``; every leaf is an array (so a Solution comes out of ``vmap``).
+
+    ts, ys: the save times of ``SaveAt.ts`` and {scalar name: values (len(ts),)};
+    frame_ts, frames: the times of ``SaveAt.frames`` and {node field name: (len(frames), n+1)};
+    steps: {'t' and scalar names: (steps,)} at every step end (padding steps repeat the last
+    state), or None; state: the final integrator State (``state.shape``: the final Shape);
+    status: integer STATUS_* code (0 ok; ``integrate.STATUS_MESSAGES``), one per vmap member;
+    fail_time: time of the failed step (nan if none); steps_taken: steps that advanced.
+    After a failure the state stays at the last good step and later saved values are nan.
+    """
+
+    ts: jax.Array
+    ys: dict
+    frame_ts: jax.Array
+    frames: dict
+    steps: dict | None
+    state: State
+    status: jax.Array
+    fail_time: jax.Array
+    steps_taken: jax.Array
+
+    @property
+    def ok(self) -> bool:
+        """True when the run completed (host-side; one member)."""
+        return int(self.status) == STATUS_OK
+
+    @property
+    def message(self) -> str:
+        """'ok' or when and why the run stopped (host-side; one member)."""
+        status = int(self.status)
+        if status == STATUS_OK:
+            return "ok"
+        return f"stopped at t = {float(self.fail_time):.6g}: {STATUS_MESSAGES[status]}"
+
+    @property
+    def sequence(self) -> str:
+        """Prolate/oblate transition sequence of the aspect ratio (per step if saved, else at ts)."""
+        from .diagnostics import transition_sequence
+
+        series = self.steps["aspect_ratio"] if self.steps is not None else self.ys["aspect_ratio"]
+        return transition_sequence(np.asarray(series))
+
+
+def plan_steps(pulse, t_end, numerics: Numerics, cover=()) -> tuple:
+    """Static steps per pulse segment for numerics.dt and its graded steps after switches
+    (concrete pulse and t_end); with ``cover`` the elementwise maximum over those pulses too
+    (same number of segments), for jit/vmap/grad over a range of pulse times."""
+    counts = np.asarray(pulse.steps(t_end, numerics.dt, numerics.ramp()))
+    for other in cover:
+        if other.n_segments != pulse.n_segments:
+            raise ValueError(f"plan_steps: every pulse in cover must have {pulse.n_segments} segments "
+                             f"like pulse, got {other.n_segments}")
+        counts = np.maximum(counts, np.asarray(other.steps(t_end, numerics.dt, numerics.ramp())))
+    return tuple(int(c) for c in counts)
+
+
+# ----------------------------------------------------------------------------
+# the core: a scan over steps with dense output into a buffer of save rows
+# ----------------------------------------------------------------------------
+class History(eqx.Module):
+    """The last two step ends (times and node fields (6, n+1)) for dense output; quadratic:
+    whether the three-point interpolant is valid for the next step."""
+
+    t_prev: jax.Array
+    t_now: jax.Array
+    prev: jax.Array
+    now: jax.Array
+    quadratic: jax.Array
+
+
+def start_fields(stepper, shape: Shape, level):
+    """(State, History) at t = 0 and the node fields there (tension nan: not yet solved)."""
+    state = initial_state(shape)
+    est = electric.solve_with_rule(shape, state.phi, level, stepper.physics, stepper.rule)
+    fields = jnp.stack([shape.r, shape.z, state.phi, jnp.full_like(shape.r, jnp.nan), est.tau_n, est.tau_t])
+    hist = History(t_prev=state.t, t_now=state.t, prev=fields, now=fields, quadratic=jnp.asarray(False))
+    return state, hist, fields
+
+
+def _weights(ts, hist: History, t1, quadratic):
+    """Lagrange weights (w_prev, w_now, w_new) of the step ends at the times ts (M,)."""
+    t_prev, t0 = hist.t_prev, hist.t_now
+    h = jnp.where(t1 > t0, t1 - t0, 1.0)
+    lin_now, lin_new = (t1 - ts) / h, (ts - t0) / h
+    t_prev = jnp.where(quadratic, t_prev, t0 - h)  # a finite dummy node where the interpolant is linear
+    q_prev = (ts - t0) * (ts - t1) / ((t_prev - t0) * (t_prev - t1))
+    q_now = (ts - t_prev) * (ts - t1) / ((t0 - t_prev) * (t0 - t1 + (t1 == t0)))
+    q_new = (ts - t_prev) * (ts - t0) / ((t1 - t_prev) * h)
+    zero = jnp.zeros_like(ts)
+    return (jnp.where(quadratic, q_prev, zero), jnp.where(quadratic, q_now, lin_now),
+            jnp.where(quadratic, q_new, lin_new))
+
+
+def _save_step(stepper, save, hist: History, state_before: State, state: State, out, level):
+    """Write the rows of the save times in (t_n, t_{n+1}] of this step; update the history.
+
+    Where the step relabelled the nodes, the history is carried to the new labels first
+    (``integrate.relabel_fields``), so the interpolant always lives on the labels of the new state.
+    """
+    rows, row_levels, save_ts = save
+    t0, t1 = state_before.t, state.t
+    # a time within round-off past the step end counts too (the sum of the steps may fall 1 ulp
+    # short of t_end or of a switch); the next step, if any, overwrites it
+    inside = (save_ts > t0) & (save_ts <= t1 + 1e-12 * (1.0 + jnp.abs(t1))) & out.advanced
+    quadratic = hist.quadratic & (level == state_before.level_prev)
+    w_prev, w_now, w_new = _weights(save_ts, hist, t1, quadratic)
+    new = out.fields
+    now = jnp.where(jnp.isnan(hist.now), new, hist.now)  # the tension is not known at t = 0
+    prev = jnp.where(jnp.isnan(hist.prev), now, hist.prev)
+    prev, now = jax.lax.cond(out.relabelled, lambda h: tuple(relabelled_history(stepper, f, out.angles) for f in h),
+                             lambda h: h, (prev, now))
+    values = w_prev[:, None, None] * prev + w_now[:, None, None] * now + w_new[:, None, None] * new
+    rows = jnp.where(inside[:, None, None], values, rows)
+    row_levels = jnp.where(inside, level, row_levels)
+    moved = out.advanced
+    hist = History(t_prev=jnp.where(moved, t0, hist.t_prev), t_now=jnp.where(moved, t1, hist.t_now),
+                   prev=jnp.where(moved, now, hist.prev), now=jnp.where(moved, new, hist.now),
+                   quadratic=jnp.where(moved, True, hist.quadratic))
+    return (rows, row_levels, save_ts), hist
+
+
+def _idle(state: State):
+    """A padding step (dt = 0): the state unchanged and nothing to save (skipped through lax.cond
+    outside vmap, so padding costs nothing there)."""
+    blank = jnp.zeros((len(outputs.NODES),) + state.r.shape, state.r.dtype)
+    false = jnp.asarray(False)
+    return state, StepFields(fields=blank, angles=jnp.zeros_like(state.r), relabelled=false, advanced=false)
+
+
+def _step_scalars(state: State, level) -> dict:
+    return dict(t=state.t, **outputs.scalars(state.r, state.z, state.phi, level))
+
+
+@eqx.filter_jit
+def advance(stepper, state: State, hist: History, dts, levels, save_ts, record_steps: bool, group: int):
+    """Run the steps (dts, levels) from (state, hist), with dense output at save_ts.
+
+    dts, levels: (steps,) with steps a multiple of ``group`` (pad with dt = 0 no-ops);
+    save_ts: (M,) sorted times (rows outside the run stay nan). Returns (state, hist,
+    rows (M, 6, n+1), row_levels (M,), per-step scalars {name: (steps,)} or None).
+    The steps are scanned in groups of ``group`` under jax.checkpoint (reverse-mode memory).
+    """
+    n1 = state.r.shape[-1]
+    save = (jnp.full(save_ts.shape + (len(outputs.NODES), n1), jnp.nan), jnp.full(save_ts.shape, jnp.nan),
+            save_ts)
+
+    def one_step(carry, x):
+        state, hist, save = carry
+        dt, level = x
+        new_state, out = jax.lax.cond(dt > 0, lambda s: stepper(s, dt, level), _idle, state)
+        save, hist = _save_step(stepper, save, hist, state, new_state, out, level)
+        scalars = _step_scalars(new_state, level) if record_steps else None
+        return (new_state, hist, save), scalars
+
+    @jax.checkpoint
+    def one_group(carry, xs):
+        return jax.lax.scan(one_step, carry, xs)
+
+    xs = (dts.reshape(-1, group), levels.reshape(-1, group))
+    (state, hist, save), scalars = jax.lax.scan(one_group, (state, hist, save), xs)
+    if record_steps:
+        scalars = {k: v.reshape(-1) for k, v in scalars.items()}
+    return state, hist, save[0], save[1], scalars
+
+
+def rows_to_scalars(rows, row_levels) -> dict:
+    """The scalar outputs of saved rows (M, 6, n+1)."""
+    return jax.vmap(outputs.scalars)(rows[:, 0], rows[:, 1], rows[:, 2], row_levels)
+
+
+# ----------------------------------------------------------------------------
+# the public entry point
+# ----------------------------------------------------------------------------
+def _times(values, name, t_end, default):
+    """Save times as a float64 array (checked: sorted, in [0, t_end], when concrete)."""
+    ts = jnp.atleast_1d(jnp.asarray(default if values is None else values, dtype=jnp.float64))
+    if ts.ndim != 1:
+        raise ValueError(f"saveat.{name} must be a 1-D array of times, got shape {ts.shape}")
+    if is_concrete(ts) and is_concrete(t_end) and ts.size:
+        v = np.asarray(ts)
+        if not (np.all(np.isfinite(v)) and np.all(np.diff(v) >= 0)):
+            raise ValueError(f"saveat.{name} must be finite and sorted, got {v.tolist()}")
+        check_range(f"saveat.{name}", v, 0.0, float(t_end) * (1 + 1e-12))
+    return ts
+
+
+def _check_inputs(shape, physics, numerics, saveat):
+    require_x64()
+    if not isinstance(physics, Physics):
+        raise TypeError("physics must be a jaxves.Physics")
+    if not isinstance(numerics, Numerics):
+        raise TypeError("numerics must be a jaxves.Numerics")
+    if not isinstance(saveat, SaveAt):
+        raise TypeError("saveat must be a jaxves.SaveAt")
+    if not isinstance(shape, Shape):
+        raise TypeError("shape must be a jaxves.Shape (e.g. jaxves.initial_shape(nu, n))")
+
+
+def prepare(shape, numerics):
+    """The initial shape at numerics.n and numerics with symmetry 'auto' resolved (concrete
+    shapes; a traced shape under vmap or grad gets the general path)."""
+    if is_concrete(shape.r):
+        shape = with_resolution(shape, numerics.n)
+        return shape, resolve_symmetry(shape, numerics)
+    if shape.n != numerics.n:
+        raise ValueError(f"a traced initial shape must have numerics.n = {numerics.n} intervals, got {shape.n}")
+    # 'mirror' stays (the caller resolved it on the concrete shape, e.g. design.experiment)
+    return shape, dataclasses.replace(numerics, symmetry="none") if numerics.symmetry == "auto" else numerics
+
+
+def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | None = None,
+          saveat: SaveAt | None = None, *, n_steps: tuple | None = None, checkpoint_every: int | None = None,
+          throw: bool = False) -> Solution:
+    """Simulate the vesicle from ``shape`` under ``pulse`` until ``t_end``; pure and differentiable.
+
+    Arguments:
+        shape: initial Shape (resampled to numerics.n when concrete; ``jaxves.initial_shape``).
+        physics: jaxves.Physics (array leaves may be traced: vmap and grad over them).
+        pulse: a jaxves.pulses.Pulse (switch times and levels may be traced).
+        t_end: end time.
+        numerics: jaxves.Numerics (default Numerics()).
+        saveat: jaxves.SaveAt (default: the scalars at t_end).
+        n_steps: static steps per pulse segment; default ``plan_steps(pulse, t_end, numerics)``
+            (needs a concrete pulse and t_end: pass it under jit/vmap/grad over pulse times).
+        checkpoint_every: steps per reverse-mode checkpoint (default round(sqrt(steps))).
+        throw: raise (through equinox.error_if, also under jit) when the run fails, instead
+            of returning status != 0.
+    """
+    numerics = Numerics() if numerics is None else numerics
+    saveat = SaveAt() if saveat is None else saveat
+    _check_inputs(shape, physics, numerics, saveat)
+    if is_concrete(t_end):
+        check_range("t_end", t_end, 0.0, 1e6, low_open=True)
+    if n_steps is None:
+        n_steps = plan_steps(pulse, t_end, numerics)
+    n_steps = tuple(int(c) for c in n_steps)
+    if len(n_steps) != pulse.n_segments:
+        raise ValueError(f"n_steps = {n_steps} must have one entry per pulse segment ({pulse.n_segments})")
+    shape, numerics = prepare(shape, numerics)
+    ts = _times(saveat.ts, "ts", t_end, t_end)
+    frame_ts = _times(saveat.frames, "frames", t_end, np.zeros(0))
+    total = sum(n_steps)
+    group = int(checkpoint_every) if checkpoint_every else max(1, int(round(math.sqrt(total))))
+    _, dts, levels = pulse.step_times(t_end, n_steps, numerics.ramp())
+    pad = -total % group
+    dts, levels = jnp.pad(dts, (0, pad)), jnp.pad(levels, (0, pad))
+    stepper = make_step(physics, numerics)
+    sol = _solve(stepper, shape, dts, levels, ts, frame_ts, saveat.steps, group, total)
+    if throw:
+        sol = eqx.error_if(sol, sol.status != STATUS_OK, "jaxves.solve: the run went unstable (status != 0); "
+                           "reduce numerics.dt or increase numerics.n, or pass throw=False to get the partial Solution")
+    return sol
+
+
+@eqx.filter_jit
+def _solve(stepper, shape, dts, levels, ts, frame_ts, record_steps, group, total):
+    level0 = levels[0]
+    state, hist, fields0 = start_fields(stepper, shape, level0)
+    save_ts = jnp.concatenate([ts, frame_ts])
+    state, hist, rows, row_levels, steps = advance(stepper, state, hist, dts, levels, save_ts, record_steps, group)
+    at_start = save_ts <= 0.0
+    rows = jnp.where(at_start[:, None, None], fields0, rows)
+    row_levels = jnp.where(at_start, level0, row_levels)
+    m = ts.shape[0]
+    frames = {name: rows[m:, i] for i, name in enumerate(outputs.NODE_NAMES)}
+    if steps is not None:
+        steps = {k: v[:total] for k, v in steps.items()}
+    return Solution(ts=ts, ys=rows_to_scalars(rows[:m], row_levels[:m]), frame_ts=frame_ts, frames=frames,
+                    steps=steps, state=state, status=state.status, fail_time=state.fail_time,
+                    steps_taken=jnp.sum((dts > 0) & (jnp.cumsum(dts) <= state.t * (1 + 1e-12))))
