@@ -21,12 +21,12 @@ import sys
 
 if "--child" not in sys.argv:
     os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")  # before numpy/scipy load OpenBLAS
-if "JAXVES_XLA_THREADS" not in os.environ:  # single-threaded XLA CPU, as the other benchmarks
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + " --xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1").strip()
 
 import jax  # noqa: E402
 
+from jaxves import runtime  # noqa: E402
+
+runtime.limit_xla_threads()  # single-threaded XLA CPU kernels, as the other benchmarks (before any computation)
 jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
@@ -82,8 +82,6 @@ def child(args):
 def child_end_to_end(args):
     """Subprocess entry: what a user's fresh process pays for UP(t_m) (stress-free start, first
     simulate), with the persistent compilation cache of $JAXVES_CACHE_DIR; prints JSON."""
-    from jaxves import runtime
-
     cache = runtime.enable_compilation_cache()
     p = presets.get("up-tm")
     shape, sf_cpu, sf_wall = timed(lambda: jaxves.stress_free_shape(0.9, "prolate", n=max(args.child_n, 32)))
@@ -121,7 +119,7 @@ def cheapest_setting(tol=1e-3, case="UP(t_m) beta=2"):
     with open(path) as fh:
         data = json.load(fh)
     ok = [r for r in data["rows"] if r["case"] == case and not r.get("skipped") and r["status"] == 0
-          and r["scheme"] in ("sbdf1", "sbdf2") and r["ar_err"] <= tol]
+          and r["scheme"] in jaxves.config.SCHEMES and r["ar_err"] <= tol]
     if not ok:
         raise SystemExit(f"{path}: no sbdf1/sbdf2 setting reaches {tol:g} for {case}; pass --n/--dt/--scheme")
     row = min(ok, key=lambda r: r["cpu"])

@@ -30,16 +30,26 @@ def is_concrete(x) -> bool:
     return not isinstance(x, jax.core.Tracer)
 
 
+def format_interval(low, high, low_open=False, high_open=False) -> str:
+    """The interval as text, e.g. '(0, 1]' or '[0, inf)' (an infinite end is open)."""
+    lo = "(" if low_open or low == -math.inf else "["
+    hi = ")" if high_open or high == math.inf else "]"
+    return f"{lo}{low:g}, {high:g}{hi}"
+
+
+def in_range(value, low=-math.inf, high=math.inf, low_open=False, high_open=False) -> bool:
+    """True when every entry of ``value`` is finite and inside the interval."""
+    v = np.asarray(value, dtype=float)
+    return bool(np.all(np.isfinite(v)) and np.all(v > low if low_open else v >= low)
+                and np.all(v < high if high_open else v <= high))
+
+
 def check_range(name: str, value, low=-math.inf, high=math.inf, low_open=False, high_open=False):
     """Raise ValueError naming the parameter unless low <(=) value <(=) high (skipped for tracers)."""
     if not is_concrete(value):
         return
-    v = np.asarray(value, dtype=float)
-    if not np.all(np.isfinite(v)):
+    if not np.all(np.isfinite(np.asarray(value, dtype=float))):
         raise ValueError(f"{name} must be finite, got {value}")
-    bad_low = np.any(v <= low) if low_open else np.any(v < low)
-    bad_high = np.any(v >= high) if high_open else np.any(v > high)
-    if bad_low or bad_high:
-        lo = "(" if low_open else "["
-        hi = ")" if high_open else "]"
-        raise ValueError(f"{name} = {value} is outside the valid range {lo}{low}, {high}{hi}")
+    if not in_range(value, low, high, low_open, high_open):
+        raise ValueError(f"{name} = {value} is outside the valid range "
+                         f"{format_interval(low, high, low_open, high_open)}")

@@ -2,18 +2,20 @@
 
     jaxves presets [-v]
     jaxves run PRESET_OR_CONFIG.toml --out DIR [--n N --dt DT --scheme S --t-end T
-               --save-every S --name NAME --no-animation]
+               --save-every S --name NAME --no-animation --overwrite]
     jaxves plot RESULT.nc [--out DIR] [--no-animation]
     jaxves compare A.nc B.nc ... --out FILE.png [--labels A B ...]
-    jaxves sweep ...            (forwarded to jaxves.sweep.cli_main)
+    jaxves sweep --out FILE.nc [--pulse up|bp|dc --beta-range LO HI --width-range LO HI
+                 --nbeta K --nwidth K --n N --dt DT --devices D --plot FILE.png ...]
 
 ``python -m jaxves`` is the same program. Exit codes: 0 success, 1 the run went
-unstable or the figures failed (the data file is still written), 2 bad input
-(one line on stderr, no traceback), 130 interrupted (Ctrl-C; the data file holds
-what was computed).
+unstable or the figures failed (the data file is still written; for a sweep:
+some members failed), 2 bad input (one line on stderr, no traceback), 130
+interrupted (Ctrl-C; the data file holds what was computed).
 
 Configuration files (TOML) have the sections [physics] or [dimensional],
-[pulse], [numerics] and [run]; see docs/cli.md for every key.
+[pulse], [numerics] and [run]; see docs/cli.md for every key. The valid values
+of the physical and numerical parameters are those of ``jaxves.config``.
 """
 from __future__ import annotations
 
@@ -24,9 +26,20 @@ import os
 import re
 import sys
 import time
+import tomllib
+import warnings
+
+import numpy as np
+
+from . import driver, io, plot, presets, pulses, runtime, shapes, sweep
+from ._checks import format_interval, in_range
+from .config import (CHOICES, FIELD_TYPES, N_MULTIPLE, NUMERICS_FIELDS, PHYSICS_FIELDS, RANGES, Numerics, Physics,
+                     field_problem)
+from .progress import ProgressBar
+from .units import DimensionalSetup
 
 __all__ = ["main", "ConfigError", "RunSpec", "load_config", "spec_from_config", "spec_from_preset",
-           "spheroid_aspect_ratio", "auto_save_every", "ProgressBar"]
+           "auto_save_every"]
 
 
 class ConfigError(ValueError):
@@ -51,33 +64,27 @@ def _show(value) -> str:
     return str(value)
 
 
-def _num(x) -> str:
-    return "inf" if x == math.inf else ("-inf" if x == -math.inf else f"{x:g}")
-
-
 def _is_number(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool)
 
 
+def _check_field(label, key, value, err=ConfigError):
+    """``value`` checked as the Physics or Numerics field ``key`` (``config.field_problem``); floats as float."""
+    problem = field_problem(key, value)
+    if FIELD_TYPES[key] in (int, float) and not _is_number(value):
+        problem = problem or "must be a number"  # one value, not a list
+    if problem:
+        raise err(f"{label} = {_show(value)} {problem}")
+    return float(value) if FIELD_TYPES[key] is float else value
+
+
 def _check_number(label, value, lo=-math.inf, hi=math.inf, lo_open=False, hi_open=False, err=ConfigError):
-    """float(value) if value is a number in the range, else err naming label."""
+    """float(value) if value is a finite number in the range, else err naming label."""
     if not _is_number(value):
         raise err(f"{label} = {_show(value)} must be a number")
-    v = float(value)
-    bad = (math.isnan(v) or (v <= lo if lo_open else v < lo) or (v >= hi if hi_open else v > hi)
-           or math.isinf(v))
-    if bad:
-        interval = f"{'(' if lo_open else '['}{_num(lo)}, {_num(hi)}{')' if hi_open or hi == math.inf else ']'}"
-        raise err(f"{label} = {_show(value)} is outside the valid range {interval}")
-    return v
-
-
-def _check_int(label, value, lo=-math.inf, hi=math.inf, err=ConfigError):
-    if not isinstance(value, int) or isinstance(value, bool):
-        raise err(f"{label} = {_show(value)} must be an integer")
-    if not lo <= value <= hi:
-        raise err(f"{label} = {value} is outside the valid range [{_num(lo)}, {_num(hi)}]")
-    return value
+    if not in_range(value, lo, hi, lo_open, hi_open):
+        raise err(f"{label} = {_show(value)} is outside the valid range {format_interval(lo, hi, lo_open, hi_open)}")
+    return float(value)
 
 
 def _check_choice(label, value, choices, err=ConfigError):
@@ -85,26 +92,6 @@ def _check_choice(label, value, choices, err=ConfigError):
         raise err(f"{label} = {_show(value)} must be a string, one of {', '.join(map(repr, choices))}")
     if value not in choices:
         raise err(f"{label} = {value!r} is not one of {', '.join(map(repr, choices))}")
-    return value
-
-
-def _check_bool(label, value, err=ConfigError):
-    if not isinstance(value, bool):
-        raise err(f"{label} = {_show(value)} must be true or false")
-    return value
-
-
-def _check_n(label, value, err=ConfigError):
-    _check_int(label, value, 8, err=err)
-    if value % 4:
-        raise err(f"{label} = {value} must be a multiple of 4 (and >= 8)")
-    return value
-
-
-def _check_nodes_per_panel(label, value, err=ConfigError):
-    _check_int(label, value, 1, 4, err=err)
-    if value not in (1, 2, 4):
-        raise err(f"{label} = {value} is not one of 1, 2, 4")
     return value
 
 
@@ -124,27 +111,24 @@ def _parse_time(label, value, t_m, lo=0.0, lo_open=True, err=ConfigError):
                 raise err(f"{label} = {value!r} divides by zero")
             factor /= d
         v = factor * t_m
-        if not (v > lo if lo_open else v >= lo):
+        if not in_range(v, lo, math.inf, lo_open):
             raise err(f"{label} = {value!r} (= {v:g}) is outside the valid range "
-                      f"{'(' if lo_open else '['}{_num(lo)}, inf)")
+                      f"{format_interval(lo, math.inf, lo_open)}")
         return v
     if not _is_number(value):
         raise err(f"{label} = {_show(value)} must be a number or a multiple of t_m such as \"0.5 t_m\"")
     return _check_number(label, value, lo, lo_open=lo_open, err=err)
 
 
+def _check_name(label, value, err=ConfigError) -> str:
+    if not isinstance(value, str) or not re.fullmatch(r"[A-Za-z0-9._+-]+", value):
+        raise err(f"{label} = {_show(value)} must be a file name of letters, digits and . _ + -")
+    return value
+
+
 # --------------------------------------------------------------------------
 # the run specification
 # --------------------------------------------------------------------------
-PHYSICS_RANGES = {  # key -> (lo, hi, lo_open, hi_open), as jaxves.Physics checks them
-    "nu": (0.0, 1.0, True, True),
-    "chi": (0.0, math.inf, True, False),
-    "beta": (0.0, math.inf, False, False),
-    "sigma_r": (0.0, math.inf, True, False),
-    "lam": (0.0, math.inf, True, False),
-    "eps_r": (0.0, math.inf, True, False),
-    "conductance": (0.0, math.inf, False, False),
-}
 PULSE_PARAMS = {
     "dc": (),
     "unipolar": ("width",),
@@ -156,8 +140,6 @@ _PULSE_TIMES = {"width", "d1", "d2", "width1", "width2", "times", "rise_time"}
 RUN_KEYS = ("preset", "name", "t_end", "save_every", "shape_times", "start", "branch")
 _RUN_TIMES = {"t_end", "save_every", "shape_times"}
 SECTIONS = ("physics", "dimensional", "pulse", "numerics", "run")
-STARTS = ("stress-free", "spheroid")
-BRANCHES = ("prolate", "oblate")
 
 
 @dataclasses.dataclass
@@ -181,9 +163,6 @@ class RunSpec:
 
 def spec_from_preset(name: str) -> RunSpec:
     """The RunSpec of a preset (default numerics)."""
-    from . import presets
-    from .config import Numerics
-
     p = presets.get(name)
     return RunSpec(name=p.name, physics=p.make_physics(), pulse=p.pulse, t_end=p.t_end, numerics=Numerics(),
                    shape_times=p.shape_times, start=p.start, branch=p.branch, preset=p.name,
@@ -192,8 +171,6 @@ def spec_from_preset(name: str) -> RunSpec:
 
 def load_config(path) -> RunSpec:
     """Read a TOML run configuration (ConfigError with a one-line message on any problem)."""
-    import tomllib
-
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:
@@ -208,19 +185,8 @@ def load_config(path) -> RunSpec:
     return spec_from_config(data, name=stem, source=path)
 
 
-def _strip_prefix(msg: str) -> str:
-    for prefix in ("DimensionalSetup.from_dict: ", "DimensionalSetup: "):
-        if msg.startswith(prefix):
-            return msg[len(prefix):]
-    return msg
-
-
 def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec:
     """RunSpec from a parsed TOML mapping (see the module docstring and docs/cli.md)."""
-    from . import presets, pulses
-    from .config import Numerics, Physics
-    from .units import DimensionalSetup
-
     for key, value in data.items():
         if key not in SECTIONS:
             if isinstance(value, dict):
@@ -229,40 +195,57 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
                               f"{', '.join(f'[{s}]' for s in SECTIONS)})")
         if not isinstance(value, dict):
             raise ConfigError(f"[{key}] must be a table (a [{key}] section), got {_show(value)}")
-    run = dict(data.get("run", {}))
+    run = data.get("run", {})
     for key in run:
         if key not in RUN_KEYS and not (key.endswith("_us") and key[:-3] in _RUN_TIMES):
             raise ConfigError(f"[run] unknown key {key!r} (valid keys: {', '.join(RUN_KEYS)})")
+    base = _run_preset(run)
+    physics, dimensional = _read_physics(data, base)
+    scales = (float(physics.t_m), dimensional.t_c if dimensional is not None else None)
+    pulse = _read_pulse(data["pulse"], scales) if "pulse" in data else (base.pulse if base else pulses.dc())
+    numerics = _read_numerics(data.get("numerics", {}))
+    spec = RunSpec(name=name, physics=physics, pulse=pulse, t_end=0.0, numerics=numerics, dimensional=dimensional,
+                   source=source)
+    return _read_run(run, base, spec, scales)
 
-    base = None
-    if "preset" in run:
-        preset_name = run["preset"]
-        if not isinstance(preset_name, str):
-            raise ConfigError(f"[run] preset = {_show(preset_name)} must be a string (a preset name)")
-        try:
-            base = presets.get(preset_name)
-        except KeyError as e:
-            raise ConfigError(f"[run] preset: {e}") from None
+
+def _run_preset(run: dict):
+    """The preset that [run] preset names (None if none)."""
+    if "preset" not in run:
+        return None
+    if not isinstance(run["preset"], str):
+        raise ConfigError(f"[run] preset = {_show(run['preset'])} must be a string (a preset name)")
+    try:
+        return presets.get(run["preset"])
+    except KeyError as e:
+        raise ConfigError(f"[run] preset: {e}") from None
+
+
+def _strip_prefix(msg: str) -> str:
+    for prefix in ("DimensionalSetup.from_dict: ", "DimensionalSetup: "):
+        if msg.startswith(prefix):
+            return msg[len(prefix):]
+    return msg
+
+
+def _read_physics(data: dict, base):
+    """(Physics, DimensionalSetup or None) from [physics] or [dimensional], on top of the preset's or the defaults."""
     if base is not None:
-        physics = dict(base.physics)
-        physics.setdefault("conductance", 0.0)
+        values = dict(base.physics)
+        values.setdefault("conductance", 0.0)
     else:
-        physics = {f.name: getattr(Physics(), f.name) for f in dataclasses.fields(Physics)}
-
+        values = {key: getattr(Physics(), key) for key in PHYSICS_FIELDS}
     if "physics" in data and "dimensional" in data:
         raise ConfigError("give either [physics] (dimensionless) or [dimensional] (SI), not both")
     for key, value in data.get("physics", {}).items():
-        if key not in PHYSICS_RANGES:
-            raise ConfigError(f"[physics] unknown key {key!r} (valid keys: {', '.join(PHYSICS_RANGES)})")
-        lo, hi, lo_open, hi_open = PHYSICS_RANGES[key]
-        physics[key] = _check_number(f"[physics] {key}", value, lo, hi, lo_open, hi_open)
-
+        if key not in PHYSICS_FIELDS:
+            raise ConfigError(f"[physics] unknown key {key!r} (valid keys: {', '.join(PHYSICS_FIELDS)})")
+        values[key] = _check_field(f"[physics] {key}", key, value)
     dimensional = None
     if "dimensional" in data:
         dim = dict(data["dimensional"])
         if "nu" in dim:
-            lo, hi, lo_open, hi_open = PHYSICS_RANGES["nu"]
-            physics["nu"] = _check_number("[dimensional] nu", dim.pop("nu"), lo, hi, lo_open, hi_open)
+            values["nu"] = _check_field("[dimensional] nu", "nu", dim.pop("nu"))
         for key, value in dim.items():
             if not _is_number(value) and not isinstance(value, list):
                 raise ConfigError(f"[dimensional] {key} = {_show(value)} must be a number")
@@ -270,169 +253,151 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
             dimensional = DimensionalSetup.from_dict(dim)
         except ValueError as e:
             raise ConfigError(f"[dimensional] {_strip_prefix(str(e))}") from None
-        physics.update(dimensional.to_physics(physics["nu"]))
-        for key in ("chi", "beta", "sigma_r", "lam", "eps_r"):
-            lo, hi, lo_open, hi_open = PHYSICS_RANGES[key]
-            _check_number(f"[dimensional] gives {key}", physics[key], lo, hi, lo_open, hi_open)
+        derived = dimensional.to_physics(values["nu"])
+        for key, value in derived.items():
+            _check_field(f"[dimensional] gives {key}", key, value)
+        values.update(derived)
     try:
-        physics_obj = Physics(**physics)
+        return Physics(**values), dimensional
     except ValueError as e:
         raise ConfigError(f"[physics] {e}") from None
-    t_m = float(physics_obj.t_m)
-    t_c = dimensional.t_c if dimensional is not None else None
 
-    def time_value(section, sec, key, lo=0.0, lo_open=True):
-        """sec[key] (units of t_c or t_m multiple) or sec[key + '_us'] (microseconds); None if absent."""
-        us = key + "_us"
-        if key in sec and us in sec:
-            raise ConfigError(f"[{section}] give either {key} or {us}, not both")
-        if us in sec:
-            if t_c is None:
-                raise ConfigError(f"[{section}] {us} needs a [dimensional] section (microseconds are converted with t_c)")
-            value = sec[us]
-            if isinstance(value, list):
-                return [_check_number(f"[{section}] {us}[{i}]", v, lo, lo_open=lo_open) * 1e-6 / t_c
-                        for i, v in enumerate(value)]
-            return _check_number(f"[{section}] {us}", value, lo, lo_open=lo_open) * 1e-6 / t_c
-        if key not in sec:
-            return None
-        value = sec[key]
+
+def _time_value(section: str, sec: dict, key: str, scales, lo=0.0, lo_open=True):
+    """sec[key] (units of t_c, or a multiple of t_m) or sec[key + '_us'] (microseconds); None if absent.
+
+    scales: (t_m, t_c in seconds or None without a dimensional setup).
+    """
+    t_m, t_c = scales
+    us = key + "_us"
+    if key in sec and us in sec:
+        raise ConfigError(f"[{section}] give either {key} or {us}, not both")
+    if us in sec:
+        if t_c is None:
+            raise ConfigError(f"[{section}] {us} needs a [dimensional] section (microseconds are converted with t_c)")
+        value = sec[us]
         if isinstance(value, list):
-            return [_parse_time(f"[{section}] {key}[{i}]", v, t_m, lo, lo_open) for i, v in enumerate(value)]
-        return _parse_time(f"[{section}] {key}", value, t_m, lo, lo_open)
+            return [_check_number(f"[{section}] {us}[{i}]", v, lo, lo_open=lo_open) * 1e-6 / t_c
+                    for i, v in enumerate(value)]
+        return _check_number(f"[{section}] {us}", value, lo, lo_open=lo_open) * 1e-6 / t_c
+    if key not in sec:
+        return None
+    value = sec[key]
+    if isinstance(value, list):
+        return [_parse_time(f"[{section}] {key}[{i}]", v, t_m, lo, lo_open) for i, v in enumerate(value)]
+    return _parse_time(f"[{section}] {key}", value, t_m, lo, lo_open)
 
-    # [pulse]
-    if "pulse" in data:
-        sec = dict(data["pulse"])
-        if "kind" not in sec:
-            raise ConfigError(f"[pulse] kind is required (one of {', '.join(PULSE_PARAMS)})")
-        kind = _check_choice("[pulse] kind", sec.pop("kind"), tuple(PULSE_PARAMS))
-        allowed = PULSE_PARAMS[kind] + ("rise_time",)
-        valid = set(allowed) | {k + "_us" for k in allowed if k in _PULSE_TIMES}
-        for key in sec:
-            if key not in valid:
-                raise ConfigError(f"[pulse] unknown key {key!r} for kind = {kind!r} "
-                                  f"(valid keys: kind, {', '.join(sorted(valid))})")
-        values = {}
-        for key in allowed:
-            if key in _PULSE_TIMES:
-                if key == "times":
-                    v = time_value("pulse", sec, key, lo=0.0, lo_open=False)
-                    if v is not None and not isinstance(v, list):
-                        raise ConfigError("[pulse] times must be a list such as [0, 5, 10]")
-                else:
-                    v = time_value("pulse", sec, key, lo=0.0, lo_open=False)
-                    if isinstance(v, list):
-                        raise ConfigError(f"[pulse] {key} must be a single value, not a list")
-            elif key == "ratio":
-                v = None if key not in sec else _check_number("[pulse] ratio", sec[key], 0.0)
-            else:  # amplitudes
-                v = sec.get(key)
-                if v is not None:
-                    if not isinstance(v, list) or not v:
-                        raise ConfigError(f"[pulse] amplitudes = {_show(v)} must be a non-empty list of numbers")
-                    v = [_check_number(f"[pulse] amplitudes[{i}]", a) for i, a in enumerate(v)]
-            if v is None and key != "rise_time":
-                raise ConfigError(f"[pulse] {key} is required for kind = {kind!r}")
+
+def _read_pulse(sec: dict, scales):
+    """The Pulse of a [pulse] section (kind and its parameters, PULSE_PARAMS)."""
+    sec = dict(sec)
+    if "kind" not in sec:
+        raise ConfigError(f"[pulse] kind is required (one of {', '.join(PULSE_PARAMS)})")
+    kind = _check_choice("[pulse] kind", sec.pop("kind"), tuple(PULSE_PARAMS))
+    allowed = PULSE_PARAMS[kind] + ("rise_time",)
+    valid = set(allowed) | {k + "_us" for k in allowed if k in _PULSE_TIMES}
+    for key in sec:
+        if key not in valid:
+            raise ConfigError(f"[pulse] unknown key {key!r} for kind = {kind!r} "
+                              f"(valid keys: kind, {', '.join(sorted(valid))})")
+    values = {}
+    for key in allowed:
+        if key in _PULSE_TIMES:
+            v = _time_value("pulse", sec, key, scales, lo=0.0, lo_open=False)
+            if key == "times" and v is not None and not isinstance(v, list):
+                raise ConfigError("[pulse] times must be a list such as [0, 5, 10]")
+            if key != "times" and isinstance(v, list):
+                raise ConfigError(f"[pulse] {key} must be a single value, not a list")
+        elif key == "ratio":
+            v = None if key not in sec else _check_number("[pulse] ratio", sec[key], 0.0)
+        else:  # amplitudes
+            v = sec.get(key)
             if v is not None:
-                values[key] = v
-        try:
-            pulse = getattr(pulses, kind)(**values)
-        except ValueError as e:
-            raise ConfigError(f"[pulse] {e}") from None
-    elif base is not None:
-        pulse = base.pulse
-    else:
-        pulse = pulses.dc()
-
-    # [numerics]
-    numerics_kwargs = {}
-    checks = {
-        "n": lambda lab, v: _check_n(lab, v),
-        "dt": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
-        "scheme": lambda lab, v: _check_choice(lab, v, ("sbdf1", "sbdf2")),
-        "panel_order": lambda lab, v: _check_int(lab, v, 4, 64),
-        "nodes_per_panel": _check_nodes_per_panel,
-        "reparametrize": _check_bool,
-        "filter_strength": lambda lab, v: _check_number(lab, v, 0.0, 100.0),
-        "max_area_drift": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
-        "max_volume_drift": lambda lab, v: _check_number(lab, v, 0.0, 1.0, lo_open=True),
-        "switch_start": lambda lab, v: _check_number(lab, v, 0.0, 1.0),
-        "switch_window": lambda lab, v: _check_number(lab, v, 0.0, 1e3),
-        "symmetry": lambda lab, v: _check_choice(lab, v, ("auto", "mirror", "none")),
-    }
-    for key, value in data.get("numerics", {}).items():
-        if key not in checks:
-            raise ConfigError(f"[numerics] unknown key {key!r} (valid keys: {', '.join(checks)})")
-        checked = checks[key](f"[numerics] {key}", value)
-        numerics_kwargs[key] = checked
+                if not isinstance(v, list) or not v:
+                    raise ConfigError(f"[pulse] amplitudes = {_show(v)} must be a non-empty list of numbers")
+                v = [_check_number(f"[pulse] amplitudes[{i}]", a) for i, a in enumerate(v)]
+        if v is None and key != "rise_time":
+            raise ConfigError(f"[pulse] {key} is required for kind = {kind!r}")
+        if v is not None:
+            values[key] = v
     try:
-        numerics = Numerics(**numerics_kwargs)
+        return getattr(pulses, kind)(**values)
+    except ValueError as e:
+        raise ConfigError(f"[pulse] {e}") from None
+
+
+def _read_numerics(sec: dict) -> Numerics:
+    """The Numerics of a [numerics] section (any Numerics field; the rest default)."""
+    values = {}
+    for key, value in sec.items():
+        if key not in NUMERICS_FIELDS:
+            raise ConfigError(f"[numerics] unknown key {key!r} (valid keys: {', '.join(NUMERICS_FIELDS)})")
+        values[key] = _check_field(f"[numerics] {key}", key, value)
+    try:
+        return Numerics(**values)
     except ValueError as e:
         raise ConfigError(f"[numerics] {e}") from None
 
-    # [run]
-    t_end = time_value("run", run, "t_end")
+
+def _read_run(run: dict, base, spec: RunSpec, scales) -> RunSpec:
+    """Complete ``spec`` from the [run] section (times, initial shape, name) and the preset ``base``."""
+    t_end = _time_value("run", run, "t_end", scales)
     if t_end is None:
         if base is None:
             raise ConfigError("[run] t_end is required (or set [run] preset = NAME to start from a preset)")
         t_end = base.t_end
-    if isinstance(t_end, list):
-        raise ConfigError("[run] t_end must be a single value, not a list")
-    save_every = time_value("run", run, "save_every")
-    if isinstance(save_every, list):
-        raise ConfigError("[run] save_every must be a single value, not a list")
-    shape_times = time_value("run", run, "shape_times", lo=0.0, lo_open=False)
+    save_every = _time_value("run", run, "save_every", scales)
+    for key, value in (("t_end", t_end), ("save_every", save_every)):
+        if isinstance(value, list):
+            raise ConfigError(f"[run] {key} must be a single value, not a list")
+    shape_times = _time_value("run", run, "shape_times", scales, lo=0.0, lo_open=False)
     if shape_times is not None and not isinstance(shape_times, list):
         raise ConfigError("[run] shape_times must be a list such as [0, 4.5, 10.5]")
     if shape_times is None and base is not None:
         shape_times = base.shape_times
-    start = _check_choice("[run] start", run["start"], STARTS) if "start" in run else (base.start if base else "stress-free")
-    branch = _check_choice("[run] branch", run["branch"], BRANCHES) if "branch" in run else (base.branch if base else "prolate")
+    spec.t_end = float(t_end)
+    spec.save_every = save_every
+    spec.shape_times = tuple(shape_times) if shape_times is not None else None
+    if base is not None:
+        spec.preset, spec.expect, spec.start, spec.branch = base.name, base.expect, base.start, base.branch
+    if "start" in run:
+        spec.start = _check_choice("[run] start", run["start"], shapes.STARTS)
+    if "branch" in run:
+        spec.branch = _check_choice("[run] branch", run["branch"], shapes.BRANCHES)
     if "name" in run:
-        rname = run["name"]
-        if not isinstance(rname, str) or not re.fullmatch(r"[A-Za-z0-9._+-]+", rname):
-            raise ConfigError(f"[run] name = {_show(rname)} must be a file name of letters, digits and . _ + -")
-        name = rname
-    return RunSpec(name=name, physics=physics_obj, pulse=pulse, t_end=float(t_end), numerics=numerics,
-                   save_every=save_every, shape_times=tuple(shape_times) if shape_times is not None else None,
-                   start=start, branch=branch, preset=base.name if base else None, dimensional=dimensional,
-                   source=source, expect=base.expect if base else "")
+        spec.name = _check_name("[run] name", run["name"])
+    return spec
 
 
 def resolve_target(target: str) -> RunSpec:
-    """RunSpec of a preset name or a TOML configuration file."""
-    if os.path.exists(target) or target.lower().endswith(".toml"):
+    """RunSpec of a preset name or a TOML configuration file: a preset wins unless the target
+    is an existing file or ends with .toml (a folder named like a preset, e.g. --out up-2tm, does not shadow it)."""
+    if os.path.isfile(target) or target.lower().endswith(".toml"):
         return load_config(target)
     try:
         return spec_from_preset(target)
     except KeyError as e:
+        if os.path.exists(target):
+            return load_config(target)  # a folder: says so
         raise UsageError(f"{target!r} is neither a config file nor a preset: {e}") from None
 
 
 def apply_options(spec: RunSpec, args) -> RunSpec:
     """Command-line overrides (--n, --dt, --scheme, --t-end, --save-every, --name)."""
-    from .config import Numerics
-
-    changes = {}
-    if args.n is not None:
-        changes["n"] = _check_n("--n", args.n, err=UsageError)
-    if args.dt is not None:
-        changes["dt"] = _check_number("--dt", args.dt, 0.0, 1.0, lo_open=True, err=UsageError)
-    if args.scheme is not None:
-        changes["scheme"] = args.scheme
+    changes = {key: _check_field(f"--{key}", key, getattr(args, key), err=UsageError)
+               for key in ("n", "dt", "scheme") if getattr(args, key) is not None}
     if changes:
-        spec.numerics = Numerics(**{**{f.name: getattr(spec.numerics, f.name)
-                                       for f in dataclasses.fields(spec.numerics)}, **changes})
+        try:
+            spec.numerics = Numerics(**{**{key: getattr(spec.numerics, key) for key in NUMERICS_FIELDS}, **changes})
+        except ValueError as e:
+            raise UsageError(str(e)) from None
     t_m = float(spec.physics.t_m)
     if args.t_end is not None:
         spec.t_end = _parse_time("--t-end", _maybe_number(args.t_end), t_m, err=UsageError)
     if args.save_every is not None:
         spec.save_every = _parse_time("--save-every", _maybe_number(args.save_every), t_m, err=UsageError)
     if args.name is not None:
-        if not re.fullmatch(r"[A-Za-z0-9._+-]+", args.name):
-            raise UsageError(f"--name = {args.name!r} must be a file name of letters, digits and . _ + -")
-        spec.name = args.name
+        spec.name = _check_name("--name", args.name, err=UsageError)
     return spec
 
 
@@ -446,51 +411,9 @@ def _maybe_number(text: str):
 # --------------------------------------------------------------------------
 # helpers of the run
 # --------------------------------------------------------------------------
-def _spheroid_nu(q: float) -> float:
-    """Reduced volume of a spheroid with axial/equatorial semi-axis ratio q (closed form)."""
-    if abs(q - 1.0) < 1e-12:
-        return 1.0
-    if q > 1.0:
-        e = math.sqrt(1.0 - 1.0 / q**2)
-        area = 2.0 * math.pi * (1.0 + q * math.asin(e) / e)
-    else:
-        e = math.sqrt(1.0 - q**2)
-        area = 2.0 * math.pi * (1.0 + (1.0 - e**2) * math.atanh(e) / e)
-    return 3.0 * math.sqrt(4.0 * math.pi) * (4.0 / 3.0 * math.pi * q) / area**1.5
-
-
-def spheroid_aspect_ratio(nu: float, branch: str = "prolate") -> float:
-    """Aspect ratio q of the spheroid with reduced volume nu (q > 1 prolate, q < 1 oblate), by bisection.
-
-    nu(q) falls monotonically away from the sphere (q = 1) on both sides; the
-    bisection runs in log q over [0, log 20] or [log 0.05, 0] (nu >= 0.33...).
-    """
-    if not 0.0 < nu < 1.0:
-        raise ValueError(f"nu = {nu} is outside the valid range (0, 1)")
-    lo, hi = (0.0, math.log(20.0)) if branch == "prolate" else (math.log(0.05), 0.0)
-    if min(_spheroid_nu(math.exp(lo)), _spheroid_nu(math.exp(hi))) > nu:
-        raise ValueError(f"no {branch} spheroid with aspect ratio in [0.05, 20] has reduced volume nu = {nu}")
-    for _ in range(200):
-        mid = 0.5 * (lo + hi)
-        far = _spheroid_nu(math.exp(mid)) < nu  # mid is further from the sphere than the answer
-        if branch == "prolate":
-            lo, hi = (lo, mid) if far else (mid, hi)
-        else:
-            lo, hi = (mid, hi) if far else (lo, mid)
-        if hi - lo < 1e-15:
-            break
-    return math.exp(0.5 * (lo + hi))
-
-
 def initial_shape(spec: RunSpec):
-    """The initial Shape of a run (stress-free or spheroid, on the spec's branch, at physics.nu)."""
-    from . import geometry, shapes
-
-    nu = float(spec.physics.nu)
-    n = max(spec.numerics.n, 32)
-    if spec.start == "stress-free":
-        return shapes.stress_free_shape(nu, spec.branch, n=n)
-    return geometry.spheroid(spheroid_aspect_ratio(nu, spec.branch), n=n)
+    """The initial Shape of a run (``shapes.initial_shape`` at the spec's nu, n, start and branch)."""
+    return shapes.initial_shape(float(spec.physics.nu), spec.numerics.n, spec.start, spec.branch)
 
 
 def auto_save_every(t_end: float, dt: float, key_times=()) -> float:
@@ -511,71 +434,7 @@ def auto_save_every(t_end: float, dt: float, key_times=()) -> float:
     return usable[0] if usable else max(dt, t_end / 200.0)
 
 
-def _fmt_duration(seconds: float) -> str:
-    if not math.isfinite(seconds):
-        return "--:--"
-    seconds = int(round(seconds))
-    h, rem = divmod(seconds, 3600)
-    m, s = divmod(rem, 60)
-    return f"{h}:{m:02d}:{s:02d}" if h else f"{m:02d}:{s:02d}"
-
-
-class ProgressBar:
-    """Progress of a run in simulated time, for simulate(progress=...): bar, elapsed time and ETA.
-
-    The ETA uses the rate measured after the first chunk (which includes compilation).
-    On a terminal the line is redrawn in place; otherwise one line per update.
-    """
-
-    def __init__(self, t_end: float, stream=None, width: int = 28):
-        self.t_end = float(t_end)
-        self.stream = stream
-        self.width = width
-        self.started = time.monotonic()
-        self.first = None
-        self.last_t = 0.0
-        self.calls = 0
-        self.drawn = False
-
-    def _out(self):
-        return self.stream if self.stream is not None else sys.stderr
-
-    def update(self, t_done, t_end=None):
-        t_end = self.t_end if t_end is None else float(t_end)
-        now = time.monotonic()
-        self.calls += 1
-        self.last_t = float(t_done)
-        if self.first is None:
-            self.first = (now, float(t_done))
-            eta = math.inf
-        else:
-            dt_wall, dt_sim = now - self.first[0], float(t_done) - self.first[1]
-            eta = dt_wall / dt_sim * (t_end - float(t_done)) if dt_sim > 0 else math.inf
-        frac = min(1.0, max(0.0, float(t_done) / t_end)) if t_end > 0 else 1.0
-        filled = int(round(self.width * frac))
-        line = (f"[{'#' * filled}{'.' * (self.width - filled)}] t = {float(t_done):8.3f} / {t_end:g} t_c "
-                f"{100 * frac:5.1f}%  elapsed {_fmt_duration(now - self.started)}  ETA {_fmt_duration(eta)}")
-        out = self._out()
-        if getattr(out, "isatty", lambda: False)():
-            out.write("\r" + line)
-            self.drawn = True
-        else:
-            out.write(line + "\n")
-        out.flush()
-
-    def __call__(self, t_done, t_end=None):
-        self.update(t_done, t_end)
-
-    def close(self):
-        if self.drawn:
-            self._out().write("\n")
-            self._out().flush()
-            self.drawn = False
-
-
 def _drift(values):
-    import numpy as np
-
     v = np.asarray(values, dtype=float)
     rel = np.abs(v / v[0] - 1.0) * 100.0
     return float(np.nanmax(rel)), float(rel[-1])
@@ -590,8 +449,6 @@ def _physics_text(physics) -> str:
 
 def summary(spec: RunSpec, result, wall: float) -> str:
     """One paragraph describing a finished (or failed) run."""
-    import numpy as np
-
     t_reached = float(np.asarray(result.t)[-1])
     a_max, a_end = _drift(result.area)
     v_max, v_end = _drift(result.volume)
@@ -633,8 +490,6 @@ def _save_kwargs(spec: RunSpec):
 # commands
 # --------------------------------------------------------------------------
 def cmd_presets(args) -> int:
-    from . import presets
-
     rows = []
     for name in presets.names():
         p = presets.get(name)
@@ -662,10 +517,10 @@ def cmd_presets(args) -> int:
 
 
 def cmd_run(args) -> int:
-    from . import io, plot
-    from .integrate import simulate
-
     spec = apply_options(resolve_target(args.target), args)
+    nc = os.path.join(args.out, spec.name + ".nc")
+    if os.path.exists(nc) and not args.overwrite:
+        raise UsageError(f"{nc} exists; pass --overwrite to replace it (or --name / --out for another file)")
     if spec.save_every is None:
         keys = list(spec.shape_times or ()) + [t for t, _ in spec.pulse.marks(spec.t_end)]
         spec.save_every = auto_save_every(spec.t_end, spec.numerics.dt, keys)
@@ -673,12 +528,10 @@ def cmd_run(args) -> int:
         shape = initial_shape(spec)
     except ValueError as e:
         raise UsageError(f"cannot build the initial {spec.start} shape: {e}") from None
-    out = args.out
     try:
-        os.makedirs(out, exist_ok=True)
+        os.makedirs(args.out, exist_ok=True)
     except OSError as e:
-        raise UsageError(f"--out {out!r}: cannot create the folder ({e.strerror})") from None
-    nc = os.path.join(out, spec.name + ".nc")
+        raise UsageError(f"--out {args.out!r}: cannot create the folder ({e.strerror})") from None
     if os.path.exists(nc):
         os.unlink(nc)  # a stale file from an earlier run would pass for this one's if interrupted early
     frames = math.ceil(spec.t_end / spec.save_every)
@@ -697,13 +550,11 @@ def cmd_run(args) -> int:
 
     started = time.monotonic()
     try:
-        import warnings
-
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # a failure is reported in the summary instead
-            result = simulate(shape, spec.physics, spec.pulse, spec.t_end, spec.numerics, spec.save_every,
-                              throw=False, progress=progress, frames_per_chunk=frames_per_chunk,
-                              on_chunk=on_chunk)
+            result = driver.simulate(shape, spec.physics, spec.pulse, spec.t_end, spec.numerics, spec.save_every,
+                                     throw=False, progress=progress, frames_per_chunk=frames_per_chunk,
+                                     on_chunk=on_chunk)
     except KeyboardInterrupt:
         progress.close()
         if saved:
@@ -718,7 +569,7 @@ def cmd_run(args) -> int:
     files = [nc]
     rc = 0 if result.status == 0 else 1
     try:
-        figs = plot.save_all(result, out, spec.name, pulse=spec.pulse, dimensional=spec.dimensional,
+        figs = plot.save_all(result, args.out, spec.name, pulse=spec.pulse, dimensional=spec.dimensional,
                              times=spec.shape_times, animation=not args.no_animation, title=spec.name)
         files += list(figs.values())
     except KeyboardInterrupt:
@@ -735,8 +586,6 @@ def cmd_run(args) -> int:
 
 
 def _load_or_fail(path):
-    from . import io
-
     try:
         return io.load(path)
     except FileNotFoundError:
@@ -746,14 +595,10 @@ def _load_or_fail(path):
 
 
 def _shape_times(info):
-    import numpy as np
-
     attrs = info.get("attrs", {})
     if "shape_times" in attrs:
         return [float(t) for t in np.atleast_1d(attrs["shape_times"])]
     if info.get("preset"):
-        from . import presets
-
         try:
             return list(presets.get(info["preset"]).shape_times)
         except KeyError:
@@ -762,8 +607,6 @@ def _shape_times(info):
 
 
 def cmd_plot(args) -> int:
-    from . import plot
-
     result, info = _load_or_fail(args.result)
     out = args.out or os.path.dirname(os.path.abspath(args.result))
     name = os.path.splitext(os.path.basename(args.result))[0]
@@ -779,8 +622,6 @@ def cmd_plot(args) -> int:
 
 
 def cmd_compare(args) -> int:
-    from . import plot
-
     if args.labels is not None and len(args.labels) != len(args.results):
         raise UsageError(f"--labels gives {len(args.labels)} labels for {len(args.results)} files")
     results, pulses_ = {}, {}
@@ -805,23 +646,76 @@ def cmd_compare(args) -> int:
     return 0
 
 
-def cmd_sweep(argv) -> int:
-    """Forward to jaxves.sweep.cli_main(argv) (imported lazily)."""
-    import importlib
-
+def cmd_sweep(args) -> int:
+    """``jaxves sweep``: a batched map over beta (and the pulse width), saved after every chunk (resumable)."""
+    values = {key: _check_field(f"--{key.replace('_', '-')}", key, getattr(args, key), err=UsageError)
+              for key in _SWEEP_PHYSICS + _SWEEP_NUMERICS}
+    for option in ("nbeta", "nwidth", "devices"):
+        if getattr(args, option) is not None and getattr(args, option) < 1:
+            raise UsageError(f"--{option} = {getattr(args, option)} must be >= 1")
     try:
-        module = importlib.import_module("jaxves.sweep")
-    except ModuleNotFoundError as e:
-        if e.name in ("jaxves.sweep",):
-            print("jaxves sweep: not available yet (the module jaxves.sweep does not exist)", file=sys.stderr)
-            return 2
-        raise
-    entry = getattr(module, "cli_main", None)
-    if entry is None:
-        print("jaxves sweep: not available yet (jaxves.sweep has no cli_main(argv))", file=sys.stderr)
-        return 2
-    rc = entry(list(argv))
-    return int(rc or 0)
+        physics = Physics(beta=1.0, **{key: values[key] for key in _SWEEP_PHYSICS})
+        numerics = Numerics(**{key: values[key] for key in _SWEEP_NUMERICS})
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    try:
+        devices = runtime.use_host_devices(args.devices)  # before the first computation
+    except ValueError as e:  # a bad $JAXVES_HOST_DEVICES
+        raise UsageError(str(e)) from None
+    t_m = float(physics.t_m)
+    grid = {"beta": np.linspace(*args.beta_range, args.nbeta)}
+    if args.pulse == "dc":
+        make_pulse, label = pulses.dc, "DC"
+    else:
+        label, make_pulse = sweep.PULSE_FAMILIES[args.pulse]
+        lo, hi = args.width_range if args.width_range is not None else sweep.MAP_WIDTH_TM
+        scale = t_m if args.width_in_tm or args.width_range is None else 1.0
+        grid["width"] = np.linspace(lo * scale, hi * scale, args.nwidth)
+    if not args.quiet:
+        print(f"jaxves sweep {label}: {args.nbeta} beta{'' if args.pulse == 'dc' else f' x {args.nwidth} widths'}, "
+              f"n = {numerics.n}, dt = {numerics.dt:g}, t_end = {args.t_end:g}; {devices}", file=sys.stderr)
+    try:
+        ds = sweep.run_sweep(physics, make_pulse, grid, args.t_end, numerics, args.out, chunk_size=args.chunk_size,
+                             resume=not args.no_resume, batching=args.batching, progress=not args.quiet,
+                             attrs={"pulse_type": args.pulse, "pulse_label": label})
+    except (ValueError, TypeError) as e:
+        raise UsageError(str(e)) from None
+    except KeyboardInterrupt:
+        print(f"interrupted; rerun the same command to resume {args.out}", file=sys.stderr)
+        return 130
+    seqs, counts = np.unique(np.asarray(ds["sequence"].values, dtype=str), return_counts=True)
+    failed = int(np.sum(ds["status"].values != 0))
+    print(f"wrote {args.out}: {ds.sizes['member']} members, {failed} failed; sequences "
+          + ", ".join(f"{s}: {c}" for s, c in zip(seqs, counts)))
+    if args.plot and args.pulse != "dc":
+        plot.pulse_phase_maps(ds, label, t_m).savefig(args.plot, dpi=150)
+        print(f"wrote {args.plot}")
+    return 1 if failed else 0
+
+
+_SWEEP_PHYSICS = ("nu", "chi", "sigma_r", "lam")
+_SWEEP_NUMERICS = ("n", "dt", "scheme", "switch_start", "switch_window")
+_FIELD_HELP = {
+    "n": f"intervals of the generating curve (a multiple of {N_MULTIPLE})",
+    "dt": "time step (units of t_c)",
+    "scheme": "time-stepping scheme",
+    "switch_start": "first step after every switch of the field, as a fraction of dt (graded up to dt; 0: none)",
+    "switch_window": "time over which the graded steps after a switch grow to dt (0: equal steps)",
+    "nu": "reduced volume", "chi": "bending rigidity", "sigma_r": "conductivity ratio", "lam": "viscosity ratio",
+}
+
+
+def _field_option(parser, key, default=None):
+    """Option --key for the Physics/Numerics field ``key``: its type or choices, its valid range in the help."""
+    if key in CHOICES:
+        kind = dict(choices=CHOICES[key])
+        text = _FIELD_HELP[key]
+    else:
+        kind = dict(type=FIELD_TYPES[key])
+        text = f"{_FIELD_HELP[key]}, in {format_interval(*RANGES[key])}"
+    if default is not None:
+        text += f" (default {default})"
+    parser.add_argument("--" + key.replace("_", "-"), dest=key, default=default, help=text, **kind)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -837,14 +731,14 @@ def build_parser() -> argparse.ArgumentParser:
                                    "NAME_shapes.png, _aspect_ratio.png, _tmp.png, _stresses.png and NAME_shapes.gif.")
     p.add_argument("target", metavar="PRESET_OR_CONFIG", help="a preset name (see 'jaxves presets') or a .toml file")
     p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if needed)")
-    p.add_argument("--n", type=int, help="number of intervals of the generating curve (multiple of 4, >= 8)")
-    p.add_argument("--dt", type=float, help="time step (units of t_c)")
-    p.add_argument("--scheme", choices=("sbdf1", "sbdf2"), help="time-stepping scheme")
+    for key in ("n", "dt", "scheme"):
+        _field_option(p, key)
     p.add_argument("--t-end", dest="t_end", metavar="T", help="end time (number, or a multiple of t_m like '2 t_m')")
     p.add_argument("--save-every", dest="save_every", metavar="S",
                    help="simulated time between saved frames (default: a round value that hits the shape times)")
     p.add_argument("--name", help="base name of the output files (default: preset name or config file name)")
     p.add_argument("--no-animation", action="store_true", help="skip the GIF animation")
+    p.add_argument("--overwrite", action="store_true", help="replace DIR/NAME.nc if it exists (default: refuse)")
     p = sub.add_parser("plot", help="redraw all figures of a result file")
     p.add_argument("result", metavar="RESULT.nc")
     p.add_argument("--out", metavar="DIR", help="output folder (default: the file's folder)")
@@ -853,27 +747,60 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", nargs="+", metavar="RESULT.nc")
     p.add_argument("--out", required=True, metavar="FILE.png", help="output figure (png, pdf, svg)")
     p.add_argument("--labels", nargs="+", metavar="LABEL", help="legend labels, one per file")
-    sub.add_parser("sweep", help="parameter sweeps and phase diagrams (jaxves.sweep)", add_help=False)
+    _sweep_parser(sub)
     return parser
+
+
+def _sweep_parser(sub):
+    p = sub.add_parser(
+        "sweep", help="batched phase maps over field strength and pulse width (jaxves.sweep)",
+        description="Batched sweep over field strength beta and pulse width: transition sequence and final "
+                    "shape per member, saved to a NetCDF file after every chunk (resumable).",
+        epilog="Times in units of t_c; widths are absolute with --width-range unless --width-in-tm. Example: "
+               "jaxves sweep --pulse bp --nbeta 8 --nwidth 8 --out phase_bp.nc --plot phase_bp.png")
+    p.add_argument("--pulse", choices=tuple(sweep.PULSE_FAMILIES) + ("dc",), default="up",
+                   help="UP(width), BP(width, width), or DC (no width axis); default up")
+    p.add_argument("--beta-range", nargs=2, type=float, default=sweep.MAP_BETA, metavar=("LO", "HI"),
+                   help=f"field strengths (default {sweep.MAP_BETA[0]:g} {sweep.MAP_BETA[1]:g})")
+    p.add_argument("--width-range", nargs=2, type=float, metavar=("LO", "HI"),
+                   help=f"pulse widths (default {sweep.MAP_WIDTH_TM[0]:g} to {sweep.MAP_WIDTH_TM[1]:g} t_m)")
+    p.add_argument("--width-in-tm", action="store_true", help="--width-range is in units of t_m")
+    p.add_argument("--nbeta", type=int, default=sweep.MAP_POINTS, help=f"default {sweep.MAP_POINTS}")
+    p.add_argument("--nwidth", type=int, default=sweep.MAP_POINTS, help=f"default {sweep.MAP_POINTS}")
+    _field_option(p, "n", sweep.MAP_N)
+    _field_option(p, "dt", sweep.MAP_DT)
+    for key in _SWEEP_NUMERICS[2:]:
+        _field_option(p, key, getattr(Numerics, key))
+    p.add_argument("--t-end", type=float, default=sweep.MAP_T_END, dest="t_end",
+                   help=f"end time (default {sweep.MAP_T_END:g})")
+    for key in _SWEEP_PHYSICS:
+        _field_option(p, key, getattr(Physics, key))
+    p.add_argument("--branch", choices=shapes.BRANCHES, default=shapes.BRANCHES[0],
+                   help="branch of the stress-free initial shape")
+    p.add_argument("--devices", type=int, metavar="D",
+                   help=f"CPU devices to shard the members over (default ${runtime.HOST_DEVICES_ENV}, else one "
+                        f"per core: {os.cpu_count()})")
+    p.add_argument("--chunk-size", type=int, default=None, dest="chunk_size")
+    p.add_argument("--batching", choices=sweep.BATCHINGS, default="auto")
+    p.add_argument("--no-resume", action="store_true", help="start again even if --out exists")
+    p.add_argument("--plot", metavar="FILE.png", help="also draw the maps of the sequence and the final shape")
+    p.add_argument("--out", required=True, metavar="FILE.nc")
+    p.add_argument("--quiet", action="store_true")
 
 
 def main(argv=None) -> int:
     """Entry point of ``jaxves`` and ``python -m jaxves``; returns the exit code."""
-    from . import runtime
-
     runtime.configure()  # float64, one OpenBLAS thread, persistent compilation cache
-    argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] == "sweep":
-        return cmd_sweep(argv[1:])
     parser = build_parser()
     try:
-        args = parser.parse_args(argv)
+        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
     except SystemExit as e:  # --help (0) or a usage error (2, message already printed)
         return int(e.code or 0)
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    commands = {"presets": cmd_presets, "run": cmd_run, "plot": cmd_plot, "compare": cmd_compare}
+    commands = {"presets": cmd_presets, "run": cmd_run, "plot": cmd_plot, "compare": cmd_compare,
+                "sweep": cmd_sweep}
     try:
         return commands[args.command](args)
     except ConfigError as e:

@@ -1,29 +1,63 @@
-"""Physical and numerical parameters as immutable pytrees (DESIGN.md section 4).
+"""Physical and numerical parameters as immutable pytrees, and their valid values.
 
 Physics holds what a user sweeps or differentiates (array leaves); Numerics
-holds what changes the compiled program (static fields).
+holds what changes the compiled program (static fields). ``RANGES`` and
+``CHOICES`` declare the valid values of every field once: the constructors,
+the configuration-file reader and the command line (jaxves.cli) check against
+them through :func:`field_problem`.
 """
 from __future__ import annotations
 
+import dataclasses
+import math
+
 import equinox as eqx
 import jax.numpy as jnp
+import numpy as np
 
-from ._checks import check_range, is_concrete
+from ._checks import format_interval, in_range, is_concrete
 
 SCHEMES = ("sbdf1", "sbdf2")
 SYMMETRIES = ("auto", "mirror", "none")
+NODES_PER_PANEL = (1, 2, 4)
+#: n (intervals of the generating curve) must be a multiple of this
+N_MULTIPLE = 4
+
+#: field -> (low, high, low_open, high_open) of the valid values of the Physics and Numerics fields
+RANGES = {
+    "nu": (0.0, 1.0, True, True),
+    "chi": (0.0, math.inf, True, False),
+    "beta": (0.0, math.inf, False, False),
+    "sigma_r": (0.0, math.inf, True, False),
+    "lam": (0.0, math.inf, True, False),
+    "eps_r": (0.0, math.inf, True, False),
+    "conductance": (0.0, math.inf, False, False),
+    "n": (8, math.inf, False, False),
+    "dt": (0.0, 1.0, True, False),
+    "panel_order": (4, 64, False, False),
+    "reparametrize_threshold": (0.0, 10.0, False, False),
+    "filter_strength": (0.0, 100.0, False, False),
+    "max_area_drift": (0.0, 1.0, True, False),
+    "max_volume_drift": (0.0, 1.0, True, False),
+    "switch_start": (0.0, 1.0, False, False),
+    "switch_window": (0.0, 1e3, False, False),
+    "steps_per_scale": (4, 1e5, False, False),
+}
+#: fields with a fixed set of values
+CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL}
 
 
 class Physics(eqx.Module):
     """Dimensionless parameters of the seed model (Sec. II of the seed paper).
 
-    nu: reduced volume 3 sqrt(4 pi) V / A^(3/2), in (0, 1).
-    chi: bending rigidity C_m kappa_b / (sigma_e mu_e a^2) (= 1/t_b), > 0.
-    beta: field strength a C_m eps_e eps0 E0^2 / (sigma_e mu_e) (= 1/t_h), >= 0.
-    sigma_r: conductivity ratio sigma_i / sigma_e, > 0.
-    lam: viscosity ratio mu_i / mu_e, > 0.
-    eps_r: permittivity ratio eps_i / eps_e, > 0.
-    conductance: membrane conductance g in d phi_m/dt = E_n,out - g phi_m, >= 0.
+    nu: reduced volume 3 sqrt(4 pi) V / A^(3/2).
+    chi: bending rigidity C_m kappa_b / (sigma_e mu_e a^2) (= 1/t_b).
+    beta: field strength a C_m eps_e eps0 E0^2 / (sigma_e mu_e) (= 1/t_h).
+    sigma_r: conductivity ratio sigma_i / sigma_e.
+    lam: viscosity ratio mu_i / mu_e.
+    eps_r: permittivity ratio eps_i / eps_e.
+    conductance: membrane conductance g in d phi_m/dt = E_n,out - g phi_m.
+    Valid values: ``RANGES``.
     """
 
     nu: float = 0.9
@@ -35,13 +69,7 @@ class Physics(eqx.Module):
     conductance: float = 0.0
 
     def __check_init__(self):
-        check_range("nu", self.nu, 0.0, 1.0, low_open=True, high_open=True)
-        check_range("chi", self.chi, 0.0, low_open=True)
-        check_range("beta", self.beta, 0.0)
-        check_range("sigma_r", self.sigma_r, 0.0, low_open=True)
-        check_range("lam", self.lam, 0.0, low_open=True)
-        check_range("eps_r", self.eps_r, 0.0, low_open=True)
-        check_range("conductance", self.conductance, 0.0)
+        _check_fields(self)
 
     @property
     def t_m(self):
@@ -61,13 +89,15 @@ class Physics(eqx.Module):
 class Numerics(eqx.Module):
     """Discretisation and time-stepping settings (all static).
 
+    Valid values: ``RANGES`` and ``CHOICES``; n is also a multiple of ``N_MULTIPLE``.
+
     n: number of intervals of the generating curve; fields live on n + 1 nodes
-        from pole to pole (multiple of 4, >= 8).
+        from pole to pole.
     dt: target time step (each pulse segment uses segment_length / ceil(length / dt)).
     scheme: 'sbdf1' (first order) or 'sbdf2' (second order) semi-implicit BDF.
     panel_order: Gauss-Legendre points per quadrature panel.
-    panels_per_node: quadrature panels per node spacing is 1 / nodes_per_panel;
-        nodes_per_panel = n / number_of_panels.
+    nodes_per_panel: node intervals per quadrature panel (1, 2 or 4, dividing n):
+        the curve is integrated over n / nodes_per_panel panels.
     reparametrize: redistribute nodes to equal arclength when their spacing
         becomes uneven by more than reparametrize_threshold (relative).
     filter_strength: exponential filter exp(-s (k/n)^36) applied to the shape each
@@ -80,7 +110,8 @@ class Numerics(eqx.Module):
         faster per step. 'none': the general path. 'auto' (default): the entry
         points (simulate, sweeps, pulse design) choose 'mirror' when the initial
         shape is symmetric to 1e-10 and 'none' otherwise; the pure functions
-        (integrate.step, trajectory) read 'auto' as 'none'.
+        (integrate.make_step) read 'auto' as 'none'; ``jaxves.solve`` resolves it on a
+        concrete initial shape and reads it as 'none' for a traced one.
     switch_start, switch_window: graded steps at the start of every pulse
         segment (t = 0 and each switch): the first step is switch_start * dt,
         each next one 1 + (1 - switch_start) dt / switch_window times larger,
@@ -100,6 +131,9 @@ class Numerics(eqx.Module):
         extra steps per switch; a segment much shorter than the window takes
         steps of about switch_start * dt throughout (use switch_window = 0,
         equal steps, when dt alone resolves the switch, e.g. dt = 1e-5).
+    steps_per_scale: steps per time scale of a smooth waveform (the period of an
+        AC field, a decay time, a sample spacing; ``jaxves.waveforms``): the step is
+        at most min(dt, time_scale / steps_per_scale).
     """
 
     n: int = eqx.field(static=True, default=32)
@@ -115,28 +149,15 @@ class Numerics(eqx.Module):
     switch_start: float = eqx.field(static=True, default=0.05)
     switch_window: float = eqx.field(static=True, default=1.0)
     symmetry: str = eqx.field(static=True, default="auto")
+    steps_per_scale: int = eqx.field(static=True, default=32)
 
     def __check_init__(self):
-        if not isinstance(self.n, int) or self.n < 8 or self.n % 4:
-            raise ValueError(f"n = {self.n} must be an integer multiple of 4 and >= 8")
-        check_range("dt", self.dt, 0.0, 1.0, low_open=True)
-        if self.scheme not in SCHEMES:
-            raise ValueError(f"scheme = {self.scheme!r} is not one of {SCHEMES}")
-        if not isinstance(self.panel_order, int) or not 4 <= self.panel_order <= 64:
-            raise ValueError(f"panel_order = {self.panel_order} must be an integer in [4, 64]")
-        if self.nodes_per_panel not in (1, 2, 4) or self.n % self.nodes_per_panel:
-            raise ValueError(f"nodes_per_panel = {self.nodes_per_panel} must be 1, 2 or 4 and divide n")
-        check_range("reparametrize_threshold", self.reparametrize_threshold, 0.0, 10.0)
-        check_range("filter_strength", self.filter_strength, 0.0, 100.0)
-        check_range("max_area_drift", self.max_area_drift, 0.0, 1.0, low_open=True)
-        check_range("max_volume_drift", self.max_volume_drift, 0.0, 1.0, low_open=True)
-        check_range("switch_start", self.switch_start, 0.0, 1.0)
-        check_range("switch_window", self.switch_window, 0.0, 1e3)
+        _check_fields(self)
+        if self.n % self.nodes_per_panel:
+            raise ValueError(f"nodes_per_panel = {self.nodes_per_panel} must divide n = {self.n}")
         if 0 < self.switch_window < self.dt:
             raise ValueError(f"switch_window = {self.switch_window} must be 0 (equal steps) or >= dt = {self.dt} "
                              "(the graded steps then grow by at most 2x per step)")
-        if self.symmetry not in SYMMETRIES:
-            raise ValueError(f"symmetry = {self.symmetry!r} is not one of {SYMMETRIES}")
 
     @property
     def mirror(self) -> bool:
@@ -160,3 +181,50 @@ class Numerics(eqx.Module):
         if self.switch_window == 0:
             return 1.0
         return 1.0 + (1.0 - self.switch_start) * self.dt / self.switch_window
+
+
+PHYSICS_FIELDS = tuple(f.name for f in dataclasses.fields(Physics))
+NUMERICS_FIELDS = tuple(f.name for f in dataclasses.fields(Numerics))
+#: field -> type of its default value (float, int, bool or str): what the field accepts
+FIELD_TYPES = {f.name: type(f.default) for cls in (Physics, Numerics) for f in dataclasses.fields(cls)}
+
+
+def field_problem(name: str, value) -> str:
+    """Why ``value`` is not valid for the Physics or Numerics field ``name``, or '' if it is.
+
+    The text continues "name = value ...", e.g. 'is outside the valid range (0, 1)',
+    'must be an integer', "is not one of 'sbdf1', 'sbdf2'". Arrays are checked
+    element by element; tracers are not checked.
+    """
+    kind = FIELD_TYPES[name]
+    choices = CHOICES.get(name)
+    listed = ", ".join(map(repr, choices)) if choices else ""
+    if kind is bool:
+        return "" if isinstance(value, (bool, np.bool_)) else "must be true or false"
+    if kind is str:
+        if not isinstance(value, str):
+            return f"must be a string, one of {listed}"
+        return "" if value in choices else f"is not one of {listed}"
+    if not is_concrete(value):
+        return ""
+    if isinstance(value, (str, bool, np.bool_)) or np.asarray(value).dtype.kind not in "iuf":
+        return "must be a number"
+    if kind is int and not isinstance(value, (int, np.integer)):
+        return "must be an integer"
+    if choices:
+        return "" if value in choices else f"is not one of {listed}"
+    if not in_range(value, *RANGES[name]):
+        return f"is outside the valid range {format_interval(*RANGES[name])}"
+    if name == "n" and value % N_MULTIPLE:
+        return f"must be a multiple of {N_MULTIPLE} in {format_interval(*RANGES['n'])}"
+    return ""
+
+
+def _check_fields(module) -> None:
+    """ValueError naming the first field of ``module`` whose value is not valid (``field_problem``)."""
+    for f in dataclasses.fields(module):
+        value = getattr(module, f.name)
+        problem = field_problem(f.name, value)
+        if problem:
+            shown = repr(value) if isinstance(value, str) else value
+            raise ValueError(f"{f.name} = {shown} {problem}")

@@ -21,6 +21,7 @@ from .config import Numerics, Physics
 from .diagnostics import Result
 from .geometry import Shape, reduced_volume
 from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
+from .progress import ProgressBar
 from .shapes import initial_shape
 from .solver import advance, plan_steps, prepare, start_fields
 
@@ -117,6 +118,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     stepper = make_step(physics, numerics)
     n_steps = plan_steps(pulse, t_end, numerics)
     _, dts, levels = (np.asarray(x) for x in pulse.step_times(t_end, n_steps, numerics.ramp()))
+    restarts = pulse.restarts(n_steps)
     level0 = jnp.asarray(levels[0])
     state, hist, fields0, scalars0, nu_shape = _start(stepper, shape, level0)
     if abs(float(nu_shape) - float(physics.nu)) > 1e-3:
@@ -127,15 +129,14 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     record = Record(scalars0, np.asarray(fields0), float(level0), dict(
         pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
         symmetry=numerics.symmetry, steps=int(dts.size)))
-    if progress is True:
-        from .progress import ProgressBar  # TODO(move to top when progress.py lands)
     bar = ProgressBar(t_end) if progress is True else progress
     for begin, end, group in chunks:
         pad = length - (end - begin)
         save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
         state, hist, rows, row_levels, scalars = advance(
             stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
-            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(save_ts), True, length)
+            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(np.pad(restarts[begin:end], (0, pad))),
+            jnp.asarray(save_ts), True, length)
         record.add(scalars, end - begin, group, rows, row_levels)
         status = int(state.status)
         if bar is not None:

@@ -4,13 +4,13 @@ Representation: the generating curve (r(alpha), z(alpha)), alpha in [0, pi] from
 the north pole to the south pole, sampled on n + 1 equispaced nodes including
 both poles (``spectral.nodes``). r extends to an odd and z to an even
 2 pi-periodic function, so the curve is the trigonometric series
-r = sum a_k sin(k alpha), z = sum b_k cos(k alpha) (DESIGN.md section 2). Why:
+r = sum a_k sin(k alpha), z = sum b_k cos(k alpha). Why:
 for a smooth surface of revolution both extensions are smooth, so derivatives,
 curvatures and surface integrals converge spectrally (exponentially in n), the
 axis regularity (r odd, z even) is built in, and everything is a few FFTs of
 length 2n. Nodes are kept near equal arclength by ``resample``.
 
-Conventions (DESIGN.md section 1): outward normal n = (-z', r') / s'; tangent
+Conventions (those of the whole package): outward normal n = (-z', r') / s'; tangent
 angle psi with t = (cos psi, -sin psi); k1 = d psi / ds (meridional),
 k2 = sin(psi) / r (azimuthal), H = (k1 + k2) / 2 = +1 on the unit sphere,
 K = k1 k2. At the poles k2 -> k1 and Lap_s f -> 2 f_ss.

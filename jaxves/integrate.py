@@ -1,11 +1,15 @@
 """Semi-implicit time stepping of the coupled charging and shape evolution.
 
 One step from t^n to t^{n+1} = t^n + dt (variable-step SBDF2; SBDF1 when
-omega = 0, i.e. at the first step and wherever the field level jumps, since
-BDF2 across a kink of X(t) loses an order), omega = dt / dt_prev:
+omega = 0, since BDF2 across a kink of X(t) loses an order), omega = dt / dt_prev:
 
     gamma = (1 + 2 omega)/(1 + omega),  X^ = (1 + omega) X^n - omega^2/(1 + omega) X^{n-1},
     X* = (1 + omega) X^n - omega X^{n-1}   (extrapolated, frozen geometry).
+
+The step restarts with SBDF1 (omega = 0) at the first step and at the first step of
+every pulse segment (where the field jumps); a smoothly varying field (a ramp, an AC
+or decaying waveform) keeps SBDF2. The field amplitude of a step is its value at the
+step end, e(t^{n+1}) (implicit in time, as the charging).
 
 On the frozen geometry X* (Veerapaneni et al. 2009, J. Comput. Phys. 228, 7233):
 1. Charging, implicit in phi_m (linear on X*):
@@ -71,7 +75,6 @@ class State(eqx.Module):
     phi_prev: jax.Array
     zeta: jax.Array
     dt_prev: jax.Array
-    level_prev: jax.Array
     t: jax.Array
     area0: jax.Array
     volume0: jax.Array
@@ -89,7 +92,7 @@ def initial_state(shape: Shape, phi=None) -> State:
     phi = jnp.zeros_like(shape.r) if phi is None else f64(phi)
     return State(
         r=shape.r, z=shape.z, phi=phi, r_prev=shape.r, z_prev=shape.z, phi_prev=phi, zeta=jnp.zeros_like(shape.r),
-        dt_prev=f64(jnp.inf), level_prev=f64(jnp.nan), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
+        dt_prev=f64(jnp.inf), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
         status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan))
 
 
@@ -144,12 +147,14 @@ class Stepper(eqx.Module):
     numerics: Numerics = eqx.field(static=True)
     unit_viscosity_ratio: bool = eqx.field(static=True)
 
-    def __call__(self, state: State, dt, level):
+    def __call__(self, state: State, dt, level, restart=False):
+        """One step of length dt at field amplitude ``level`` (at the step end); ``restart``: take an
+        SBDF1 step (the plan sets it on the first step of every pulse segment, where the field jumps)."""
         physics, numerics, rule = self.physics, self.numerics, self.rule
         n1 = state.r.shape[-1]
         omega = dt / state.dt_prev if numerics.scheme == "sbdf2" else jnp.asarray(0.0)
-        # restart with SBDF1 where the field level jumps: BDF2 across a kink in X(t) is only first order
-        omega = jnp.where(jnp.isfinite(omega) & (level == state.level_prev), omega, 0.0)
+        # restart with SBDF1 where the field jumps: BDF2 across a kink in X(t) is only first order
+        omega = jnp.where(jnp.isfinite(omega) & ~jnp.asarray(restart), omega, 0.0)
         gamma = (1.0 + 2.0 * omega) / (1.0 + omega)
         c_now, c_prev = 1.0 + omega, omega**2 / (1.0 + omega)
 
@@ -185,7 +190,6 @@ class Stepper(eqx.Module):
             r_prev=keep(prev[0], state.r_prev), z_prev=keep(prev[1], state.z_prev),
             phi_prev=keep(prev[2], state.phi_prev), zeta=keep(after[3], state.zeta),
             dt_prev=keep(jnp.asarray(dt, jnp.float64), state.dt_prev),
-            level_prev=keep(jnp.asarray(level, jnp.float64), state.level_prev),
             t=keep(state.t + dt, state.t), area0=state.area0, volume0=state.volume0,
             status=jnp.where(failed_now, status, state.status).astype(jnp.int32),
             fail_time=jnp.where(failed_now, state.t + dt, state.fail_time))
@@ -282,6 +286,6 @@ def make_step(physics: Physics, numerics: Numerics, rule: quadrature.Rule | None
         rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
     # the fields that only plan the steps (dt, the graded steps after switches) are set to their
     # defaults in the step's static numerics, so that one compiled program serves every dt
-    planning = {name: getattr(Numerics, name) for name in ("dt", "switch_start", "switch_window")}
+    planning = {name: getattr(Numerics, name) for name in ("dt", "switch_start", "switch_window", "steps_per_scale")}
     return Stepper(physics=physics, rule=rule, numerics=dataclasses.replace(numerics, **planning),
                    unit_viscosity_ratio=physics.is_unit_viscosity_ratio())

@@ -25,9 +25,29 @@ message, sequence, final_shape_kind, result_metadata (JSON of
 dimensional_t_c_s / dimensional_potential_scale_V when a DimensionalSetup is
 given, and any extra attributes passed to :func:`save`.
 
-Writes are atomic: the file is written to a temporary name in the same folder
-and moved into place with ``os.replace``, so an interrupted write never leaves
-a truncated file behind (a reader sees the old file or the new one).
+Sweep files
+-----------
+A batched sweep (jaxves.sweep) is one file of format ``jaxves-sweep-1``
+(:func:`load_sweep`, :func:`as_grid`): dimensions ``member``, ``time`` (the
+subsampled series) and ``node``. Per member (``done`` = 1 once computed; NaN /
+"" before): the grid parameters as coordinates (e.g. ``beta(member)``), the
+scalars of ``SWEEP_SCALARS`` (status, fail_time, t_reached, final and minimum
+aspect and pole-to-pole ratios, drifts, steps, ...), the strings of
+``SWEEP_STRINGS`` (the transition sequences, final_kind, pulse),
+``aspect_ratio_series`` / ``pole_ratio_series`` (member, time): the ratios
+linearly interpolated onto the common ``time`` grid (NaN after a failure), and
+``final_r``, ``final_z`` (member, node): the final shape. Global attributes
+record the base physics, numerics, t_end, the grid, the batching, the device
+count, a ``fingerprint`` of everything that determines the results and the
+``engine_hash`` of the solver's source (checked when a sweep resumes).
+
+Writes are atomic (:func:`write_atomic`, for both kinds): the file is written
+to a temporary name in the same folder and moved into place with
+``os.replace``, so an interrupted write never leaves a truncated file behind (a
+reader sees the old file or the new one). A sweep rewrites its whole file
+after every chunk this way: appending to NetCDF in place can leave a truncated
+file when a run is killed mid-write, while a rewrite of a sweep-sized file (a
+few MB) costs milliseconds.
 """
 from __future__ import annotations
 
@@ -38,29 +58,33 @@ import os
 import tempfile
 
 import numpy as np
+import pandas as pd
+import xarray as xr
 
-__all__ = ["FORMAT", "VARIABLES", "save", "load", "to_dataset", "from_dataset"]
+from . import outputs, pulses, waveforms
+from .diagnostics import Result
+from .units import DimensionalSetup
 
-#: value of the ``format`` global attribute written by this module
+__all__ = ["FORMAT", "VARIABLES", "save", "load", "to_dataset", "from_dataset", "write_atomic",
+           "SWEEP_FORMAT", "SWEEP_SCALARS", "SWEEP_STRINGS", "sweep_dataset", "load_sweep", "as_grid"]
+
+#: value of the ``format`` global attribute of a run's file
 FORMAT = "jaxves-result-1"
+#: value of the ``format`` global attribute of a sweep's file
+SWEEP_FORMAT = "jaxves-sweep-1"
 
-# name -> (dims, units, long_name)
-VARIABLES = {
-    "t": (("step",), "t_c", "time at the end of each step (units of t_c = a C_m / sigma_e)"),
-    "aspect_ratio": (("step",), "1", "aspect ratio (max z - min z) / (2 max r)"),
-    "pole_ratio": (("step",), "1", "pole-to-pole length / maximum diameter"),
-    "tmp_pole": (("step",), "E0 a", "transmembrane potential phi_m at the north pole"),
-    "area": (("step",), "a^2", "membrane area"),
-    "volume": (("step",), "a^3", "enclosed volume"),
-    "energy": (("step",), "8 pi kappa_b", "Helfrich bending energy"),
-    "level": (("step",), "1", "field amplitude e(t) during the step (applied field e(t) E0 along +z)"),
-    "frame_t": (("frame",), "t_c", "time of the saved frame"),
-    "shapes": (("frame", "coord", "node"), "a", "generating curve (r, z) from the north pole to the south pole"),
-    "tmp": (("frame", "node"), "E0 a", "transmembrane potential phi_m = phi_i - phi_e at the nodes"),
-    "tension": (("frame", "node"), "mu_e a / t_c", "membrane tension zeta (NaN where not computed)"),
-    "tau_n": (("frame", "node"), "eps_e eps0 E0^2", "normal Maxwell traction ((T_e - T_i).n).n"),
-    "tau_t": (("frame", "node"), "eps_e eps0 E0^2", "tangential Maxwell traction ((T_e - T_i).n).t, t from north to south pole"),
-}
+def _variables() -> dict:
+    """{name: (dims, units, long_name)} of a run's file, from the one declaration of the outputs."""
+    per_step = {f.name: (("step",), f.units, f.description) for f in (outputs.TIME,) + outputs.SCALARS}
+    r = outputs.FIELDS["r"]
+    per_frame = {"frame_t": (("frame",), outputs.TIME.units, "time of the saved frame"),
+                 "shapes": (("frame", "coord", "node"), r.units, "generating curve (r, z) from the north pole to the south pole")}
+    per_frame.update({f.name: (("frame", "node"), f.units, f.description) for f in outputs.NODES if f.name not in ("r", "z")})
+    return {**per_step, **per_frame}
+
+
+#: the variables of a run's file: {name: (dims, units, long_name)} (``jaxves.outputs``)
+VARIABLES = _variables()
 
 
 def _fields(obj) -> dict:
@@ -90,10 +114,19 @@ def _float_list(value) -> list:
     return [float(x) for x in np.atleast_1d(np.asarray(value, dtype=np.float64)).ravel()]
 
 
+def _pulse_attrs(pulse) -> dict:
+    """The pulse's global attributes: kind, switch times, levels and rise time of a pulse, or the
+    JSON description (``waveforms.to_spec``) of a waveform drive."""
+    if isinstance(pulse, waveforms.Drive):
+        return {"pulse_kind": pulse.kind, "pulse_spec": json.dumps(waveforms.to_spec(pulse))}
+    return {"pulse_kind": pulse.kind,
+            "pulse_switch_times": np.asarray(_float_list(pulse.switch_times), dtype=np.float64),
+            "pulse_levels": np.asarray(_float_list(pulse.levels), dtype=np.float64),
+            "pulse_rise_time": float(pulse.rise_time)}
+
+
 def to_dataset(result, *, physics, numerics, pulse, preset=None, dimensional=None, attrs=None):
     """The xarray.Dataset that :func:`save` writes (see the module docstring)."""
-    import xarray as xr
-
     from . import __version__
 
     n_steps, n_frames = np.shape(result.t)[0], np.shape(result.frame_t)[0]
@@ -125,10 +158,7 @@ def to_dataset(result, *, physics, numerics, pulse, preset=None, dimensional=Non
         g[f"numerics_{k}"] = _attr_value(v)
     g.update({
         "pulse": pulse.describe(),
-        "pulse_kind": pulse.kind,
-        "pulse_switch_times": np.asarray(_float_list(pulse.switch_times), dtype=np.float64),
-        "pulse_levels": np.asarray(_float_list(pulse.levels), dtype=np.float64),
-        "pulse_rise_time": float(pulse.rise_time),
+        **_pulse_attrs(pulse),
         "t_end": t_end,
         "t_reached": t_reached,
         "complete": int(np.isfinite(t_end) and t_reached >= t_end * (1 - 1e-9) and result.status == 0),
@@ -159,7 +189,7 @@ def save(result, path, *, physics, numerics, pulse, preset=None, dimensional=Non
 
     Arguments:
         result: jaxves.diagnostics.Result (complete or partial).
-        path: destination file (conventionally ``*.nc``); its folder must exist.
+        path: destination file (conventionally ``*.nc``); its folder is created if needed.
         physics: the jaxves.Physics of the run; numerics: the jaxves.Numerics;
         pulse: the jaxves.pulses.Pulse.
         preset: preset name (or Preset) the run came from, if any.
@@ -170,14 +200,24 @@ def save(result, path, *, physics, numerics, pulse, preset=None, dimensional=Non
     """
     ds = to_dataset(result, physics=physics, numerics=numerics, pulse=pulse, preset=preset,
                     dimensional=dimensional, attrs=attrs)
+    return write_atomic(ds, path, encoding={name: {"_FillValue": None} for name in VARIABLES})
+
+
+def write_atomic(ds, path, encoding=None) -> str:
+    """Write the Dataset ``ds`` to the NetCDF-4 file ``path`` atomically; returns the path (str).
+
+    The data go to a temporary file in the same folder (created if needed),
+    which then replaces ``path`` in one step (``os.replace``); on any error,
+    Ctrl-C included, the temporary file is removed and ``path`` is untouched.
+    """
     path = os.fspath(path)
     folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=".~" + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
     os.close(fd)
     umask = os.umask(0)
     os.umask(umask)
     os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
-    encoding = {name: {"_FillValue": None} for name in VARIABLES}
     try:
         ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
         os.replace(tmp, path)
@@ -199,9 +239,6 @@ def _get(attrs, key, default=None):
 
 def from_dataset(ds):
     """(Result, info) from a Dataset written by :func:`to_dataset`; see :func:`load`."""
-    from . import pulses
-    from .diagnostics import Result
-    from .units import DimensionalSetup
 
     a = ds.attrs
     fmt = a.get("format", "")
@@ -214,15 +251,18 @@ def from_dataset(ds):
     numerics = {k[len("numerics_"):]: _get(a, k) for k in a if k.startswith("numerics_")}
     if "reparametrize" in numerics:
         numerics["reparametrize"] = bool(numerics["reparametrize"])
-    pulse = pulses.Pulse(np.atleast_1d(np.asarray(a["pulse_switch_times"], dtype=np.float64)),
-                         np.atleast_1d(np.asarray(a["pulse_levels"], dtype=np.float64)),
-                         float(_get(a, "pulse_rise_time")), str(a["pulse_kind"]))
+    if str(a["pulse_kind"]) == waveforms.Drive.kind:
+        pulse = waveforms.from_spec(json.loads(a["pulse_spec"]))
+    else:
+        pulse = pulses.Pulse(np.atleast_1d(np.asarray(a["pulse_switch_times"], dtype=np.float64)),
+                             np.atleast_1d(np.asarray(a["pulse_levels"], dtype=np.float64)),
+                             float(_get(a, "pulse_rise_time")), str(a["pulse_kind"]))
     dimensional = None
     dim = {k[len("dimensional_"):]: _get(a, k) for k in a if k.startswith("dimensional_")}
     if dim:
         fields = {f.name for f in dataclasses.fields(DimensionalSetup)}
         dimensional = DimensionalSetup(**{k: v for k, v in dim.items() if k in fields})
-    standard = {"format", "title", "jaxves_version", "created", "preset", "pulse", "pulse_kind",
+    standard = {"format", "title", "jaxves_version", "created", "preset", "pulse", "pulse_kind", "pulse_spec",
                 "pulse_switch_times", "pulse_levels", "pulse_rise_time", "t_end", "t_reached", "complete",
                 "status", "fail_time", "message", "sequence", "final_shape_kind", "result_metadata"}
     extra = {k: _get(a, k) for k in a
@@ -251,10 +291,80 @@ def load(path):
     and attrs (the extra attributes given to save).
     Raises FileNotFoundError, or ValueError if the file is not a jaxves result.
     """
-    import xarray as xr
-
     path = os.fspath(path)
     if not os.path.exists(path):
         raise FileNotFoundError(f"no such file: {path!r}")
     ds = xr.load_dataset(path, engine="netcdf4")  # eager: the file is closed on return
     return from_dataset(ds)
+
+
+# ----------------------------------------------------------------------------
+# sweep files
+# ----------------------------------------------------------------------------
+SWEEP_SCALARS = {  # name -> (dtype, fill, units, long_name)
+    "done": (np.int8, 0, "1", "1 once the member has been computed"),
+    "chunk": (np.int32, -1, "1", "index of the chunk that computed the member (-1: not yet)"),
+    "status": (np.int32, -1, "1", "integrator status (0 ok; see the status_messages attribute; -1 not computed)"),
+    "fail_time": (np.float64, np.nan, "t_c", "time of the failure (NaN if none)"),
+    "t_reached": (np.float64, np.nan, "t_c", "time reached (t_end unless the member failed)"),
+    "final_aspect_ratio": (np.float64, np.nan, "1", "final aspect ratio (max z - min z) / (2 max r)"),
+    "final_pole_ratio": (np.float64, np.nan, "1", "final pole-to-pole length / maximum diameter"),
+    "min_aspect_ratio": (np.float64, np.nan, "1", "minimum over the steps of the aspect ratio"),
+    "min_pole_ratio": (np.float64, np.nan, "1", "minimum over the steps of the pole-to-pole ratio"),
+    "time_of_min_aspect_ratio": (np.float64, np.nan, "t_c", "time of the minimum aspect ratio"),
+    "area_drift": (np.float64, np.nan, "1", "max |A / A0 - 1| over the run"),
+    "volume_drift": (np.float64, np.nan, "1", "max |V / V0 - 1| over the run"),
+    "steps": (np.int32, 0, "1", "time steps of the member (without padding)"),
+    "dt_max": (np.float64, np.nan, "t_c", "largest time step of the member"),
+}
+SWEEP_STRINGS = {  # name -> long_name
+    "sequence": "prolate/oblate transition sequence of the aspect ratio (hysteresis 1e-3)",
+    "sequence_pole": "prolate/oblate transition sequence of the pole-to-pole ratio",
+    "final_kind": "final shape: 'prolate' (aspect ratio >= 1) or 'oblate'",
+    "pulse": "pulse of the member (Pulse.describe())",
+}
+
+
+def sweep_dataset(store: dict, params: dict, series_t, n_nodes: int, attrs: dict):
+    """The xarray.Dataset of a sweep file from its per-member arrays ``store`` and grid ``params``."""
+    m = len(store["done"])
+    data = {}
+    for name, (_, _, units, long_name) in SWEEP_SCALARS.items():
+        data[name] = xr.Variable(("member",), store[name], attrs={"units": units, "long_name": long_name})
+    for name, long_name in SWEEP_STRINGS.items():
+        data[name] = xr.Variable(("member",), np.asarray(store[name], dtype=object), attrs={"long_name": long_name})
+    for name, what in (("aspect_ratio_series", "aspect ratio"), ("pole_ratio_series", "pole-to-pole ratio")):
+        data[name] = xr.Variable(("member", "time"), store[name], attrs={
+            "units": "1", "long_name": f"{what} interpolated onto the time grid (NaN after a failure)"})
+    for name in ("final_r", "final_z"):
+        data[name] = xr.Variable(("member", "node"), store[name],
+                                 attrs={"units": "a", "long_name": f"final shape {name[-1]}"})
+    coords = {
+        "member": ("member", np.arange(m), {"long_name": "member index (C order over the grid)"}),
+        "time": ("time", np.asarray(series_t), {"units": "t_c", "long_name": "time of the subsampled series"}),
+        "node": ("node", np.arange(n_nodes), {"long_name": "node index from the north pole"}),
+    }
+    for name, values in params.items():
+        coords[name] = ("member", values, {"long_name": f"swept parameter {name}"})
+    return xr.Dataset(data, coords=coords, attrs=attrs)
+
+
+def load_sweep(path):
+    """A sweep file as an (in-memory) xarray.Dataset; ValueError if it is not one."""
+    path = os.fspath(path)
+    ds = xr.load_dataset(path, engine="netcdf4")  # eager: the file is closed on return
+    if ds.attrs.get("format") != SWEEP_FORMAT:
+        raise ValueError(f"{path} is not a jaxves sweep file (format {ds.attrs.get('format')!r})")
+    return ds
+
+
+def as_grid(ds):
+    """A product-grid sweep with the member axis unstacked into one dimension per grid name."""
+    names = json.loads(ds.attrs["grid_names"])
+    if not json.loads(ds.attrs["grid_shape"]):
+        raise ValueError("as_grid needs a product-grid sweep (product=True)")
+    axes = [np.asarray(ds.attrs[f"grid_{name}"], dtype=float).reshape(-1) for name in names]
+    index = pd.MultiIndex.from_product(axes, names=[f"_{name}" for name in names])
+    out = ds.drop_vars(names + ["member"]).assign_coords(xr.Coordinates.from_pandas_multiindex(index, "member"))
+    out = out.unstack("member").rename({f"_{name}": name for name in names})
+    return out.transpose(*names, ...)

@@ -1,7 +1,8 @@
 """Membrane mechanics: Helfrich bending force, tension force, surface divergence.
 
-Forces are densities exerted by the membrane on the fluid (DESIGN.md section 1),
-as (f_r, f_z) at the nodes. Signs: bending is minus the variation of
+Forces are densities exerted by the membrane on the fluid (the membrane force
+f^m of the boundary integral equation, Sec. II of the seed paper), as (f_r, f_z)
+at the nodes. Signs: bending is minus the variation of
 E_b = 2 kappa int H^2 dA, a tense sphere (zeta > 0) is pulled inward.
 """
 from __future__ import annotations

@@ -14,10 +14,13 @@ Figures are drawn on ``matplotlib.figure.Figure`` objects with an Agg canvas,
 so importing this module never changes the pyplot backend, and no function
 touches global matplotlib state (styles are applied with ``rc_context``).
 Every function accepts ``pulse=`` (the run's Pulse) for the marks and field
-states; without it they are read from ``result.level``.
+states; without it they are read from ``result.level``. ``phase_map_figure``
+and ``pulse_phase_maps`` draw the categorical maps of a sweep file
+(jaxves.sweep, ``jaxves.io.load_sweep``).
 """
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import warnings
@@ -25,7 +28,11 @@ import warnings
 import matplotlib
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.colors import ListedColormap
 from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+
+from .io import as_grid
 
 __all__ = [
     "STYLE",
@@ -37,6 +44,10 @@ __all__ = [
     "stresses_along_arclength",
     "animate",
     "save_all",
+    "SEQUENCE_COLOURS",
+    "KIND_COLOURS",
+    "phase_map_figure",
+    "pulse_phase_maps",
 ]
 
 STYLE = {
@@ -689,3 +700,84 @@ def save_all(result, out_dir, name, *, pulse=None, dimensional=None, times=None,
                                    title=f"{prefix}{pulse.describe()}")
     return out
 
+
+
+# --------------------------------------------------------------------------
+# phase maps of sweeps
+# --------------------------------------------------------------------------
+SEQUENCE_COLOURS = {
+    "P": "#4c72b0", "PO": "#dd8452", "POP": "#55a868", "POPO": "#c44e52", "POPOP": "#8172b3",
+    "POPOPO": "#937860", "O": "#da8bc3", "OP": "#8c8c8c", "failed": "#000000",
+}
+KIND_COLOURS = {"prolate": "#4c72b0", "oblate": "#dd8452", "failed": "#000000"}
+
+
+def _categories(g, var: str):
+    """Category of every member: ``var`` ('failed' where status != 0, 'not computed' where done != 1)."""
+    cats = np.asarray(g[var].values, dtype=object)
+    cats = np.where(np.asarray(g["status"].values) != 0, "failed", cats)
+    return np.where(np.asarray(g["done"].values) == 1, cats, "not computed").astype(object)
+
+
+def _edges(c):
+    """Cell edges around the centres ``c`` (half-way between neighbours, mirrored at the ends)."""
+    c = np.asarray(c, dtype=float)
+    if c.size == 1:
+        return np.array([c[0] - 0.5, c[0] + 0.5])
+    mid = 0.5 * (c[1:] + c[:-1])
+    return np.concatenate([[c[0] - (mid[0] - c[0])], mid, [c[-1] + (c[-1] - mid[-1])]])
+
+
+def phase_map_figure(ds, var: str = "sequence", x: str | None = None, y: str | None = None, *,
+                     x_scale: float = 1.0, x_label: str | None = None, y_label: str | None = None,
+                     title: str | None = None, ax=None):
+    """Categorical map of ``var`` ('sequence', 'sequence_pole' or 'final_kind') over a 2-D product sweep.
+
+    x, y: grid names on the axes (default: the second and the first grid name);
+    x_scale divides the x values (e.g. t_m to plot width / t_m). Failed members
+    are drawn black, members not computed yet white. Returns the matplotlib
+    Axes (on a new Figure unless ``ax`` is given).
+    """
+    names = json.loads(ds.attrs["grid_names"])
+    if len(names) != 2:
+        raise ValueError(f"phase_map_figure needs a 2-D product sweep, got grid {names}")
+    y = names[0] if y is None else y
+    x = names[1] if x is None else x
+    g = as_grid(ds).transpose(y, x, ...)
+    cats = _categories(g, var)
+    palette = dict(KIND_COLOURS if var == "final_kind" else SEQUENCE_COLOURS, **{"not computed": "#ffffff"})
+    present = sorted(set(cats.ravel()), key=lambda c: (c == "failed", c == "not computed", len(c), c))
+    for k, c in enumerate(c for c in present if c not in palette):
+        palette[c] = matplotlib.colormaps["tab20"](k % 20)
+    codes = np.vectorize({c: i for i, c in enumerate(present)}.get)(cats).astype(float)
+    with _style():
+        if ax is None:
+            ax = _figure((6.4, 4.8)).subplots()
+        xs = np.asarray(g[x].values, dtype=float) / x_scale
+        ax.pcolormesh(_edges(xs), _edges(g[y].values), codes, cmap=ListedColormap([palette[c] for c in present]),
+                      vmin=-0.5, vmax=len(present) - 0.5, shading="flat")
+        ax.set_xlabel(x_label or x)
+        ax.set_ylabel(y_label or y)
+        if title:
+            ax.set_title(title)
+        handles = [Patch(facecolor=palette[c], edgecolor="0.3", label=c) for c in present]
+        ax.legend(handles=handles, loc="upper left", bbox_to_anchor=(1.01, 1.0), frameon=False,
+                  title={"final_kind": "final shape"}.get(var, "sequence"))
+    return ax
+
+
+def pulse_phase_maps(ds, label: str, t_m: float, title: str | None = None):
+    """Transition sequence and final shape side by side over (beta, pulse width / t_m) of a pulse sweep.
+
+    label: the pulse family (e.g. 'UP(w)'), used in the panel titles. Returns the Figure.
+    """
+    fig = _figure((12.5, 4.8))
+    axes = fig.subplots(1, 2)
+    t_end = float(ds.attrs["t_end"])
+    for ax, var, what in zip(axes, ("sequence", "final_kind"),
+                             ("transition sequence", f"final shape (t = {t_end:g})")):
+        phase_map_figure(ds, var, x="width", y="beta", x_scale=t_m, x_label="pulse width w / t_m",
+                         y_label="field strength beta", title=f"{label}: {what}", ax=ax)
+    if title:
+        fig.suptitle(title, fontsize=9)
+    return fig

@@ -1,6 +1,6 @@
 """The seed paper's cases as named presets.
 
-Every case of ``reference/paper.json`` (the seed's figures) is available under
+Every case of ``tests/data/paper.json`` (the seed's figures) is available under
 its short name, plus the conservation-table case.  The numbers are copied
 here so that the package works without the shared reference folder; a test
 checks them against paper.json.
@@ -33,11 +33,9 @@ from typing import Callable
 
 from . import pulses
 from .pulses import Pulse
+from .shapes import BRANCHES, STARTS
 
 __all__ = ["Preset", "UnknownPresetError", "get", "names", "table", "all_presets"]
-
-BRANCHES = ("prolate", "oblate")
-STARTS = ("stress-free", "spheroid")
 
 
 class UnknownPresetError(KeyError):

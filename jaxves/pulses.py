@@ -61,6 +61,9 @@ __all__ = [
     "bipolar",
     "two_step",
     "schedule",
+    "ac",
+    "exponential",
+    "waveform",
 ]
 
 KINDS = ("dc", "unipolar", "bipolar", "two_step", "schedule")
@@ -143,6 +146,14 @@ def _segment_weights(ramp: np.ndarray, n: int) -> np.ndarray:
     return w / w.sum()
 
 
+def segment_starts(n_steps) -> np.ndarray:
+    """True on the first step of every non-empty segment of a plan with n_steps[i] steps in segment i."""
+    flags = np.zeros(int(sum(n_steps)), dtype=bool)
+    starts = np.cumsum((0,) + tuple(int(n) for n in n_steps))[:-1]
+    flags[starts[np.asarray(n_steps) > 0]] = True
+    return flags
+
+
 def _fmt(x) -> str:
     v = _concrete_np(x)
     if v is None:
@@ -219,6 +230,21 @@ class Pulse(eqx.Module):
         self.rise_time = rise_time
         self.kind = kind
 
+    #: a piecewise-constant pulse has no smooth time scale: its steps are limited by numerics.dt only
+    time_scale = math.inf
+
+    def __add__(self, other):
+        """A drive (``jaxves.waveforms.Sum``): this pulse plus a pulse, waveform or number."""
+        return waveforms.as_drive(self) + other
+
+    __radd__ = __add__
+
+    def __mul__(self, other):
+        """A drive (``jaxves.waveforms.Product``): this pulse times a pulse, waveform or number."""
+        return waveforms.as_drive(self) * other
+
+    __rmul__ = __mul__
+
     # -- basic info ---------------------------------------------------------
     @property
     def n_switches(self) -> int:
@@ -281,6 +307,11 @@ class Pulse(eqx.Module):
                 continue
             out.append(_segment_steps(ramp, length / dt))
         return tuple(out)
+
+    def restarts(self, n_steps) -> np.ndarray:
+        """Static bool array (sum(n_steps),): True on the first step of every segment, where the
+        field jumps and the time stepper restarts its multistep history (``segment_starts``)."""
+        return segment_starts(n_steps)
 
     def step_times(self, t_end, n_steps, ramp: tuple = ()):
         """(t_start, dt, level) per step, arrays of total length sum(n_steps).
@@ -518,3 +549,27 @@ def schedule(times, amplitudes, rise_time: float = 0.0) -> Pulse:
     else:
         levels = amp
     return Pulse(t[1:], levels, rise_time, "schedule")
+
+
+# ----------------------------------------------------------------------------
+# smooth waveforms (jaxves.waveforms, which builds on Pulse: imported last)
+# ----------------------------------------------------------------------------
+from . import waveforms  # noqa: E402  (waveforms imports Pulse from this module)
+
+
+def ac(frequency, width=None, phase=0.0, amplitude=1.0):
+    """AC field e(t) = amplitude sin(2 pi frequency t + phase); frequency > 0 cyclic, in 1/t_c
+    (``units.DimensionalSetup`` converts Hz); ``width``: a burst of that length (None: forever)."""
+    envelope = dc() if width is None else unipolar(width)
+    return envelope * waveforms.Sine(frequency, phase) * amplitude
+
+
+def exponential(tau, amplitude=1.0):
+    """Capacitor discharge e(t) = amplitude exp(-t / tau), tau > 0 (units of t_c)."""
+    return dc() * waveforms.Decay(tau) * amplitude
+
+
+def waveform(times, values):
+    """A recorded trace e(t): C1 cubic Hermite through (times, values) (strictly increasing times),
+    constant outside the record (``waveforms.Sampled``)."""
+    return dc() * waveforms.Sampled(times, values)

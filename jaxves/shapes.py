@@ -69,7 +69,8 @@ import numpy as np
 import optimistix as optx
 
 from ._checks import check_range, is_concrete, require_x64
-from .geometry import Shape, aspect_ratio
+from .config import N_MULTIPLE, RANGES
+from .geometry import Shape, aspect_ratio, spheroid, with_resolution
 
 BRANCHES = ("prolate", "oblate")
 
@@ -372,9 +373,9 @@ def _check_inputs(nu, branch, n, modes, tol):
     require_x64()
     if branch not in BRANCHES:
         raise ValueError(f"branch = {branch!r} is not one of {BRANCHES}")
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % 4:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % N_MULTIPLE:
         raise ValueError(
-            f"n = {n!r} must be an integer multiple of 4 and >= {MIN_N} "
+            f"n = {n!r} must be an integer multiple of {N_MULTIPLE} and >= {MIN_N} "
             f"(n = {MIN_N} gives ~1e-8 accuracy of the sampled shape's bending energy for nu >= 0.9; "
             f"use n >= 32 for that accuracy down to nu = 0.55)"
         )
@@ -388,7 +389,7 @@ def _check_inputs(nu, branch, n, modes, tol):
             raise ValueError(f"nu must be a scalar, got shape {arr.shape}")
         if np.issubdtype(arr.dtype, np.floating) and arr.dtype != np.float64:
             raise TypeError(f"nu has dtype {arr.dtype}; pass a float64 value")
-        check_range("nu", nu, 0.0, 1.0, low_open=True, high_open=True)
+        check_range("nu", nu, *RANGES["nu"])
         lo, hi = SUPPORTED_RANGE[branch]
         if not lo <= float(arr) <= hi:
             other = ", ".join(f"{b}: [{a}, {c}]" for b, (a, c) in SUPPORTED_RANGE.items())
@@ -484,8 +485,8 @@ def stress_free_shape(nu, branch: str = "prolate", n: int = 64, modes: int | Non
 
 def solution_shape(solution: StressFreeSolution, n: int = 64) -> Shape:
     """The Shape of a ``solve_stress_free`` solution: unit volume, centred, n + 1 equal-arclength nodes."""
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % 4:
-        raise ValueError(f"n = {n!r} must be an integer multiple of 4 and >= {MIN_N}")
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % N_MULTIPLE:
+        raise ValueError(f"n = {n!r} must be an integer multiple of {N_MULTIPLE} and >= {MIN_N}")
     m = solution.coefficients.shape[-1]
     r, z = _sampler(m, _default_quadrature(m), int(n))(solution.coefficients)
     return Shape(r, z)
@@ -517,3 +518,75 @@ def branch_table(nus, branch: str = "prolate", n: int = 64, modes: int | None = 
         mult.append(float(sol.multiplier))
     return {"nu": np.asarray(nus), "energy": np.asarray(energy), "aspect_ratio": np.asarray(aspect),
             "dE_dnu": np.asarray(mult), "branch": branch}
+
+
+# ----------------------------------------------------------------------------
+# the initial shape of a run
+# ----------------------------------------------------------------------------
+STARTS = ("stress-free", "spheroid")
+
+#: intervals at which an initial shape is computed before it is resampled to the run's n:
+#: the stress-free energy at n = 32 is converged to ~1e-8 down to nu = 0.55 (benchmarks/results/stress_free.md)
+INITIAL_SHAPE_N = 32
+
+
+def spheroid_nu(q: float) -> float:
+    """Reduced volume of a spheroid with axial/equatorial semi-axis ratio q (closed form)."""
+    if abs(q - 1.0) < 1e-12:
+        return 1.0
+    if q > 1.0:
+        e = math.sqrt(1.0 - 1.0 / q**2)
+        area = 2.0 * math.pi * (1.0 + q * math.asin(e) / e)
+    else:
+        e = math.sqrt(1.0 - q**2)
+        area = 2.0 * math.pi * (1.0 + (1.0 - e**2) * math.atanh(e) / e)
+    return 3.0 * math.sqrt(4.0 * math.pi) * (4.0 / 3.0 * math.pi * q) / area**1.5
+
+
+def spheroid_aspect_ratio(nu: float, branch: str = "prolate") -> float:
+    """Aspect ratio q of the spheroid with reduced volume nu (q > 1 prolate, q < 1 oblate), by bisection.
+
+    nu(q) falls monotonically away from the sphere (q = 1) on both sides; the
+    bisection runs in log q over [0, log 20] or [log 0.05, 0] (nu >= 0.33...).
+    """
+    check_range("nu", nu, *RANGES["nu"])
+    lo, hi = (0.0, math.log(20.0)) if branch == "prolate" else (math.log(0.05), 0.0)
+    if min(spheroid_nu(math.exp(lo)), spheroid_nu(math.exp(hi))) > nu:
+        raise ValueError(f"no {branch} spheroid with aspect ratio in [0.05, 20] has reduced volume nu = {nu}")
+    for _ in range(200):
+        mid = 0.5 * (lo + hi)
+        far = spheroid_nu(math.exp(mid)) < nu  # mid is further from the sphere than the answer
+        if branch == "prolate":
+            lo, hi = (lo, mid) if far else (mid, hi)
+        else:
+            lo, hi = (mid, hi) if far else (lo, mid)
+        if hi - lo < 1e-15:
+            break
+    return math.exp(0.5 * (lo + hi))
+
+
+@functools.lru_cache(maxsize=64)
+def _initial_shape_cached(nu: float, n: int, start: str, branch: str) -> Shape:
+    n_solve = max(n, INITIAL_SHAPE_N)
+    if start == "stress-free":
+        shape = stress_free_shape(nu, branch, n=n_solve)
+    else:
+        shape = spheroid(spheroid_aspect_ratio(nu, branch), n=n_solve)
+    return with_resolution(shape, n)
+
+
+def initial_shape(nu, n: int, start: str = "stress-free", branch: str = "prolate") -> Shape:
+    """The initial Shape of a run, the one function every entry point uses (simulate, solve's
+    callers, the CLI, sweeps, pulse design, validation).
+
+    start: 'stress-free' (minimum of the Helfrich energy at reduced volume nu, ``stress_free_shape``)
+    or 'spheroid' (the spheroid of reduced volume nu); branch: 'prolate' or 'oblate'. The shape is
+    computed at max(n, INITIAL_SHAPE_N) intervals and resampled to n (spectral interpolation, equal
+    arclength), so every entry point starts from the same curve; cached per (nu, n, start, branch).
+    """
+    if start not in STARTS:
+        raise ValueError(f"start = {start!r} is not one of {STARTS}")
+    if branch not in BRANCHES:
+        raise ValueError(f"branch = {branch!r} is not one of {BRANCHES}")
+    check_range("nu", nu, *RANGES["nu"])
+    return _initial_shape_cached(float(nu), int(n), start, branch)

@@ -18,7 +18,7 @@ Dense output (``SaveAt(ts=...)``, ``SaveAt(frames=...)``): the values at a reque
 time t in (t_n, t_{n+1}] are the quadratic Lagrange interpolant through the step
 ends t_{n-1}, t_n, t_{n+1} (interpolation error O(dt^3), below the O(dt^2) global
 error of SBDF2), or the linear one through t_n, t_{n+1} where the scheme itself
-restarts (first step, a jump of the field level; O(dt^2), the order of the scheme).
+restarts (first step of every pulse segment; O(dt^2), the order of the scheme).
 Where a step relabels the nodes (equal arclength), the two earlier step ends are
 carried to the new labels by the same spectral interpolation, so that the saved
 values are on the labels of the state (a frame at a step end is that step's state). Scalars at the requested times are
@@ -111,14 +111,31 @@ class Solution(eqx.Module):
 def plan_steps(pulse, t_end, numerics: Numerics, cover=()) -> tuple:
     """Static steps per pulse segment for numerics.dt and its graded steps after switches
     (concrete pulse and t_end); with ``cover`` the elementwise maximum over those pulses too
-    (same number of segments), for jit/vmap/grad over a range of pulse times."""
-    counts = np.asarray(pulse.steps(t_end, numerics.dt, numerics.ramp()))
+    (same number of segments), for jit/vmap/grad over a range of pulse times. A smooth
+    waveform (``jaxves.waveforms``) caps the step at its time_scale / numerics.steps_per_scale."""
+    counts = np.asarray(_segment_steps(pulse, t_end, numerics))
     for other in cover:
         if other.n_segments != pulse.n_segments:
             raise ValueError(f"plan_steps: every pulse in cover must have {pulse.n_segments} segments "
                              f"like pulse, got {other.n_segments}")
-        counts = np.maximum(counts, np.asarray(other.steps(t_end, numerics.dt, numerics.ramp())))
+        counts = np.maximum(counts, np.asarray(_segment_steps(other, t_end, numerics)))
     return tuple(int(c) for c in counts)
+
+
+def step_numerics(pulse, numerics: Numerics) -> Numerics:
+    """numerics with dt capped at the pulse's time_scale / steps_per_scale (concrete pulse)."""
+    scale = pulse.time_scale
+    if not is_concrete(scale):
+        raise TypeError("the waveform's time scale is traced (jit/vmap/grad over a frequency or decay time): "
+                        "compute n_steps = jaxves.plan_steps(...) outside and pass it to solve")
+    dt = min(numerics.dt, float(scale) / numerics.steps_per_scale)
+    return numerics if dt == numerics.dt else dataclasses.replace(
+        numerics, dt=dt, switch_window=max(numerics.switch_window, dt) if numerics.switch_window else 0.0)
+
+
+def _segment_steps(pulse, t_end, numerics):
+    numerics = step_numerics(pulse, numerics)
+    return pulse.steps(t_end, numerics.dt, numerics.ramp())
 
 
 # ----------------------------------------------------------------------------
@@ -158,7 +175,7 @@ def _weights(ts, hist: History, t1, quadratic):
             jnp.where(quadratic, q_new, lin_new))
 
 
-def _save_step(stepper, save, hist: History, state_before: State, state: State, out, level):
+def _save_step(stepper, save, hist: History, state_before: State, state: State, out, level, restart):
     """Write the rows of the save times in (t_n, t_{n+1}] of this step; update the history.
 
     Where the step relabelled the nodes, the history is carried to the new labels first
@@ -169,7 +186,7 @@ def _save_step(stepper, save, hist: History, state_before: State, state: State, 
     # a time within round-off past the step end counts too (the sum of the steps may fall 1 ulp
     # short of t_end or of a switch); the next step, if any, overwrites it
     inside = (save_ts > t0) & (save_ts <= t1 + 1e-12 * (1.0 + jnp.abs(t1))) & out.advanced
-    quadratic = hist.quadratic & (level == state_before.level_prev)
+    quadratic = hist.quadratic & ~restart
     w_prev, w_now, w_new = _weights(save_ts, hist, t1, quadratic)
     new = out.fields
     now = jnp.where(jnp.isnan(hist.now), new, hist.now)  # the tension is not known at t = 0
@@ -199,10 +216,11 @@ def _step_scalars(state: State, level) -> dict:
 
 
 @eqx.filter_jit
-def advance(stepper, state: State, hist: History, dts, levels, save_ts, record_steps: bool, group: int):
-    """Run the steps (dts, levels) from (state, hist), with dense output at save_ts.
+def advance(stepper, state: State, hist: History, dts, levels, restarts, save_ts, record_steps: bool, group: int):
+    """Run the steps (dts, levels, restarts) from (state, hist), with dense output at save_ts.
 
-    dts, levels: (steps,) with steps a multiple of ``group`` (pad with dt = 0 no-ops);
+    dts, levels, restarts: (steps,) step sizes, field amplitudes at the step ends and the SBDF1
+    restarts (``Pulse.restarts``), with steps a multiple of ``group`` (pad with dt = 0 no-ops);
     save_ts: (M,) sorted times (rows outside the run stay nan). Returns (state, hist,
     rows (M, 6, n+1), row_levels (M,), per-step scalars {name: (steps,)} or None).
     The steps are scanned in groups of ``group`` under jax.checkpoint (reverse-mode memory).
@@ -213,9 +231,9 @@ def advance(stepper, state: State, hist: History, dts, levels, save_ts, record_s
 
     def one_step(carry, x):
         state, hist, save = carry
-        dt, level = x
-        new_state, out = jax.lax.cond(dt > 0, lambda s: stepper(s, dt, level), _idle, state)
-        save, hist = _save_step(stepper, save, hist, state, new_state, out, level)
+        dt, level, restart = x
+        new_state, out = jax.lax.cond(dt > 0, lambda s: stepper(s, dt, level, restart), _idle, state)
+        save, hist = _save_step(stepper, save, hist, state, new_state, out, level, restart)
         scalars = _step_scalars(new_state, level) if record_steps else None
         return (new_state, hist, save), scalars
 
@@ -223,7 +241,7 @@ def advance(stepper, state: State, hist: History, dts, levels, save_ts, record_s
     def one_group(carry, xs):
         return jax.lax.scan(one_step, carry, xs)
 
-    xs = (dts.reshape(-1, group), levels.reshape(-1, group))
+    xs = (dts.reshape(-1, group), levels.reshape(-1, group), restarts.reshape(-1, group))
     (state, hist, save), scalars = jax.lax.scan(one_group, (state, hist, save), xs)
     if record_steps:
         scalars = {k: v.reshape(-1) for k, v in scalars.items()}
@@ -308,23 +326,30 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     frame_ts = _times(saveat.frames, "frames", t_end, np.zeros(0))
     total = sum(n_steps)
     group = int(checkpoint_every) if checkpoint_every else max(1, int(round(math.sqrt(total))))
-    _, dts, levels = pulse.step_times(t_end, n_steps, numerics.ramp())
+    _, dts, levels = pulse.step_times(t_end, n_steps, _ramp(pulse, numerics))
     pad = -total % group
     dts, levels = jnp.pad(dts, (0, pad)), jnp.pad(levels, (0, pad))
+    restarts = jnp.pad(jnp.asarray(pulse.restarts(n_steps)), (0, pad))
     stepper = make_step(physics, numerics)
-    sol = _solve(stepper, shape, dts, levels, ts, frame_ts, saveat.steps, group, total)
+    sol = _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, saveat.steps, group, total)
     if throw:
         sol = eqx.error_if(sol, sol.status != STATUS_OK, "jaxves.solve: the run went unstable (status != 0); "
                            "reduce numerics.dt or increase numerics.n, or pass throw=False to get the partial Solution")
     return sol
 
 
+def _ramp(pulse, numerics):
+    """The graded steps after switches at the pulse's step size (numerics' when the time scale is traced)."""
+    return step_numerics(pulse, numerics).ramp() if is_concrete(pulse.time_scale) else numerics.ramp()
+
+
 @eqx.filter_jit
-def _solve(stepper, shape, dts, levels, ts, frame_ts, record_steps, group, total):
+def _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, record_steps, group, total):
     level0 = levels[0]
     state, hist, fields0 = start_fields(stepper, shape, level0)
     save_ts = jnp.concatenate([ts, frame_ts])
-    state, hist, rows, row_levels, steps = advance(stepper, state, hist, dts, levels, save_ts, record_steps, group)
+    state, hist, rows, row_levels, steps = advance(stepper, state, hist, dts, levels, restarts, save_ts, record_steps,
+                                                   group)
     at_start = save_ts <= 0.0
     rows = jnp.where(at_start[:, None, None], fields0, rows)
     row_levels = jnp.where(at_start, level0, row_levels)

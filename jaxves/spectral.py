@@ -8,7 +8,7 @@ r and radial vector components extend as **odd** functions (they vanish on the
 axis). On the 2n-point periodic extension, every operation below is a
 trigonometric (Fourier) operation, hence spectrally accurate for smooth shapes:
 this is the sine/cosine series r = sum a_k sin(k alpha), z = sum b_k cos(k alpha)
-of DESIGN.md section 2, evaluated through the FFT.
+of the generating curve (``jaxves.geometry``), evaluated through the FFT.
 
 Parity is passed as ``odd=True/False``. Functions are pure and jittable.
 """

@@ -1,4 +1,4 @@
-"""Dimensional <-> dimensionless conversion (seed paper, Sec. II; DESIGN.md).
+"""Dimensional <-> dimensionless conversion (the dimensionless model of Sec. II of the seed paper).
 
 Scales
 ------

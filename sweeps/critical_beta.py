@@ -9,7 +9,7 @@ two definitions of the ratio (they differ near beta_c, where the poles dimple
 deeply):
 
 * ``aspect``: total height over diameter, (max z - min z) / (2 max r)
-  (``scalars['aspect_ratio']``, DESIGN.md's definition; the key ``beta_c``);
+  (``scalars['aspect_ratio']``, jaxves.geometry.aspect_ratio, the package's default; the key ``beta_c``);
 * ``pole``: pole-to-pole length over diameter (``scalars['pole_ratio']``);
   pole <= aspect, so its beta_c is lower.
 
@@ -49,7 +49,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import pulses, sweep  # noqa: E402
+from jaxves import io, pulses, sweep  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 DEFINITIONS = {"aspect": "min_aspect_ratio", "pole": "min_pole_ratio"}
@@ -121,7 +121,7 @@ def solve(n, dt, args, physics, run_dir, guess=None):
             betas = np.asarray(betas)
         t0 = time.time()
         path = os.path.join(run_dir, f"critical_beta_n{n}_dt{dt:g}_round{r}.nc")
-        resumed = os.path.exists(path) and int(sweep.load_sweep(path).attrs.get("complete", 0)) == 1
+        resumed = os.path.exists(path) and int(io.load_sweep(path).attrs.get("complete", 0)) == 1
         ds = sweep.run_sweep(physics, pulses.dc, {"beta": betas}, args.t_end, numerics, path,
                              product=False, chunk_size=args.points, resume=True)
         seconds = time.time() - t0

@@ -5,7 +5,7 @@ For unipolar UP(w) and bipolar BP(w, w) pulses at the seed's parameters
 t_end = 44), maps over beta and w / t_m (t_m = 10.5):
 
 * sweeps/results/phase_up.nc, phase_bp.nc: the sweep files (jaxves.sweep;
-  ``jaxves.sweep.as_grid`` gives (beta, width) arrays);
+  ``jaxves.io.as_grid`` gives (beta, width) arrays);
 * sweeps/results/phase_up.png, phase_bp.png: categorical maps of the sequence
   of the total-height aspect ratio and of the final shape (failed members black);
 * a validation of the resolution: ~12 points per pulse type, half of them on
@@ -22,36 +22,26 @@ Resumable: rerunning the same command continues the sweep files.
 """
 from __future__ import annotations
 
+import argparse
+import datetime
+import json
 import os
+import platform
+import sys
+import time
 
-# One host device per core, so that jaxves.sweep shards every chunk over the cores (2.4x the serial
-# throughput on this 2-core machine, benchmarks/results/sweep.md); JAXVES_HOST_DEVICES=1 keeps one.
-HOST_DEVICES = int(os.environ.get("JAXVES_HOST_DEVICES", os.cpu_count() or 1))
-if HOST_DEVICES > 1 and "xla_force_host_platform_device_count" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "")
-                               + f" --xla_force_host_platform_device_count={HOST_DEVICES}").strip()
+import jax
+import numpy as np
 
-import jax  # noqa: E402
+import jaxves
+from jaxves import plot, runtime, sweep
 
 jax.config.update("jax_enable_x64", True)
-
-import argparse  # noqa: E402
-import datetime  # noqa: E402
-import json  # noqa: E402
-import platform  # noqa: E402
-import sys  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-
-import jaxves  # noqa: E402
-from jaxves import pulses, sweep  # noqa: E402
+# One host device per core ($JAXVES_HOST_DEVICES; 1 keeps one), so that jaxves.sweep shards every chunk over
+# the cores (2.4x the serial throughput on this 2-core machine, benchmarks/results/sweep.md).
+runtime.use_host_devices()
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-PULSES = {
-    "up": ("UP(w)", pulses.unipolar),
-    "bp": ("BP(w, w)", lambda width: pulses.bipolar(width, width)),
-}
 
 
 def parse_resolution(text: str):
@@ -114,32 +104,22 @@ def pick_check_points(ds, k: int, n_failed: int = 2):
 
 
 def figure(ds, label, t_m, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 2, figsize=(12.5, 4.8), constrained_layout=True)
     n, dt = ds.attrs["numerics_n"], ds.attrs["numerics_dt"]
-    for ax, var, what in zip(axes, ("sequence", "final_kind"), ("transition sequence", "final shape (t = 44)")):
-        sweep.phase_map_figure(ds, var, x="width", y="beta", x_scale=t_m, x_label="pulse width w / t_m",
-                               y_label="field strength beta", title=f"{label}: {what}", ax=ax)
-    fig.suptitle(f"nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, stress-free prolate start; n = {n}, dt = {dt}",
-                 fontsize=9)
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
+    plot.pulse_phase_maps(ds, label, t_m, title=f"nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, stress-free prolate "
+                                                 f"start; n = {n}, dt = {dt}").savefig(path, dpi=150)
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--pulses", nargs="+", choices=tuple(PULSES), default=list(PULSES))
-    p.add_argument("--nbeta", type=int, default=24)
-    p.add_argument("--nwidth", type=int, default=24)
-    p.add_argument("--beta-range", nargs=2, type=float, default=(0.5, 4.0))
-    p.add_argument("--width-range-tm", nargs=2, type=float, default=(0.0, 3.0), help="width range in units of t_m")
-    p.add_argument("--n", type=int, default=24)
-    p.add_argument("--dt", type=float, default=0.05)
-    p.add_argument("--t-end", type=float, default=44.0)
+    p.add_argument("--pulses", nargs="+", choices=tuple(sweep.PULSE_FAMILIES), default=list(sweep.PULSE_FAMILIES))
+    p.add_argument("--nbeta", type=int, default=sweep.MAP_POINTS)
+    p.add_argument("--nwidth", type=int, default=sweep.MAP_POINTS)
+    p.add_argument("--beta-range", nargs=2, type=float, default=sweep.MAP_BETA)
+    p.add_argument("--width-range-tm", nargs=2, type=float, default=sweep.MAP_WIDTH_TM,
+                   help="width range in units of t_m")
+    p.add_argument("--n", type=int, default=sweep.MAP_N)
+    p.add_argument("--dt", type=float, default=sweep.MAP_DT)
+    p.add_argument("--t-end", type=float, default=sweep.MAP_T_END)
     p.add_argument("--check", type=parse_resolution, default=(32, 0.025), help="reference resolution N:DT")
     p.add_argument("--candidates", type=parse_resolution, nargs="*", default=[],
                    help="further resolutions N:DT evaluated on the check points")
@@ -165,7 +145,7 @@ def main(argv=None):
                                                                     width_over_tm=list(args.width_range_tm)),
                    pulses={})
     for key in args.pulses:
-        label, make_pulse = PULSES[key]
+        label, make_pulse = sweep.PULSE_FAMILIES[key]
         out = os.path.join(args.out_dir, f"phase_{key}{args.tag}.nc")
         t0 = time.time()
         ds = sweep.run_sweep(physics, make_pulse, grid, args.t_end, numerics, out, chunk_size=args.chunk_size,

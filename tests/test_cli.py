@@ -5,15 +5,19 @@ All runs use n = 16, dt = 0.05, t_end = 1, frames every 0.1 and the physics of t
 tests/test_io.py and tests/test_plot.py do, so the time stepper is compiled once per pytest process.
 """
 import math
+import os
 import subprocess
 import sys
 import textwrap
-import types
+import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-from jaxves import cli, geometry, io
+from jaxves import cli, geometry, io, progress, runtime, shapes
+
+ROOT = Path(__file__).resolve().parents[1]
 
 FAST = ["--n", "16", "--dt", "0.05", "--t-end", "1", "--save-every", "0.1"]
 FIGURES = ("_shapes.png", "_aspect_ratio.png", "_tmp.png", "_stresses.png")
@@ -77,12 +81,7 @@ def test_run_config_writes_data_figures_and_animation(toml_run):
     assert info["complete"] and info["pulse_description"] == "BP(0.4,0.4)"
     assert info["numerics"]["n"] == 16 and info["numerics"]["dt"] == 0.05
     assert np.asarray(result.t)[-1] == pytest.approx(1.0)
-    # frames at the step ends nearest to k * 0.1: exactly on the switch times and the end; inside the graded
-    # steps (the segments of 0.4, 0.4, 0.2 are shorter than the ramp's 19 dt: graded steps <= dt = 0.05 only)
-    # at most half a step (0.025) off
-    frame_t = np.asarray(result.frame_t)
-    np.testing.assert_allclose(frame_t, np.arange(11) * 0.1, rtol=0, atol=0.025)
-    np.testing.assert_allclose(frame_t[[0, 4, 8, 10]], [0.0, 0.4, 0.8, 1.0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(result.frame_t, np.arange(11) * 0.1, rtol=0, atol=1e-12)  # frames at k * 0.1
     assert list(np.atleast_1d(info["attrs"]["shape_times"])) == [0.0, 0.4, 0.8, 1.0]
     assert not [p for p in out.iterdir() if ".tmp" in p.name]  # no temporary files left
 
@@ -132,7 +131,7 @@ def test_compare(toml_run, preset_run, tmp_path, capsys):
 
 def test_interrupt_leaves_a_loadable_file(tmp_path, monkeypatch, capsys):
     calls = {"n": 0}
-    original = cli.ProgressBar.update
+    original = progress.ProgressBar.update
 
     def interrupt_on_second_chunk(self, t_done, t_end=None):
         calls["n"] += 1
@@ -140,16 +139,16 @@ def test_interrupt_leaves_a_loadable_file(tmp_path, monkeypatch, capsys):
             raise KeyboardInterrupt
         return original(self, t_done, t_end)
 
-    monkeypatch.setattr(cli.ProgressBar, "update", interrupt_on_second_chunk)
+    monkeypatch.setattr(progress.ProgressBar, "update", interrupt_on_second_chunk)
     rc = cli.main(["run", "up-2tm", "--out", str(tmp_path), *FAST, "--name", "cut"])
     err = capsys.readouterr().err
     assert rc == 130
     result, info = io.load(tmp_path / "cut.nc")
-    # the first chunk ends with the first frame, the step end nearest to t = 0.1 (inside the graded start)
-    t_cut = float(result.frame_t[-1])
-    assert f"interrupted at t = {t_cut:.4g}" in err and "jaxves plot" in err
-    assert not info["complete"] and info["t_reached"] == pytest.approx(t_cut) and t_cut == pytest.approx(0.1, abs=0.025)
-    assert np.asarray(result.t)[-1] == pytest.approx(t_cut) and len(result.frame_t) == 2
+    # the first chunk holds the first frame (t = 0.1) and ends with the step that passes it
+    t_cut = float(np.asarray(result.t)[-1])
+    assert f"interrupted at t = {t_cut:.4g} of 1" in err and "jaxves plot" in err
+    assert not info["complete"] and info["t_reached"] == pytest.approx(t_cut) and 0.1 <= t_cut < 0.1 + 0.05
+    np.testing.assert_allclose(result.frame_t, [0.0, 0.1], rtol=0, atol=1e-12)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.nc"]  # no figures, no temporary files
     assert cli.main(["plot", str(tmp_path / "cut.nc"), "--no-animation"]) == 0  # a partial file still plots
 
@@ -157,16 +156,16 @@ def test_interrupt_leaves_a_loadable_file(tmp_path, monkeypatch, capsys):
 def test_unstable_run_is_saved_and_exits_1(tmp_path, monkeypatch, capsys):
     import dataclasses
 
-    from jaxves import integrate
+    from jaxves import driver, integrate
 
-    real = integrate.simulate
+    real = driver.simulate
 
     def failing(*args, **kwargs):  # as if the run had gone unstable (without compiling a new program)
         result = real(*args, **kwargs)
         return dataclasses.replace(result, status=integrate.STATUS_AREA, fail_time=1.0,
                                    message="stopped at t = 1: " + integrate.STATUS_MESSAGES[integrate.STATUS_AREA])
 
-    monkeypatch.setattr(integrate, "simulate", failing)
+    monkeypatch.setattr(driver, "simulate", failing)
     rc = cli.main(["run", "up-2tm", "--out", str(tmp_path), *FAST, "--no-animation"])
     out = capsys.readouterr().out
     assert rc == 1
@@ -263,18 +262,66 @@ def test_argparse_errors_return_2(capsys):
     capsys.readouterr()
 
 
-def test_sweep_forwards_or_says_it_is_missing(monkeypatch, capsys):
-    monkeypatch.setitem(sys.modules, "jaxves.sweep", None)  # as if jaxves/sweep.py did not exist
-    assert cli.main(["sweep", "--beta", "1:3"]) == 2
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and "not available" in err
+def test_sweep_defaults_are_the_phase_map_resolution_and_all_cores(monkeypatch):
+    """jaxves sweep runs at the committed maps' n = 24, dt = 0.05 (at dt = 0.1 half the BP pulses fail), one
+    device per core."""
+    monkeypatch.delenv("JAXVES_HOST_DEVICES", raising=False)
+    args = cli.build_parser().parse_args(["sweep", "--out", "x.nc"])
+    assert (args.n, args.dt, args.scheme, args.t_end) == (24, 0.05, "sbdf2", 44.0)
+    assert args.devices is None and runtime.default_host_devices() == os.cpu_count()
+    assert (args.nu, args.chi, args.sigma_r, args.lam) == (0.9, 0.01, 0.1, 1.0)
 
-    seen = {}
-    fake = types.ModuleType("jaxves.sweep")
-    fake.cli_main = lambda argv: seen.setdefault("argv", argv) and 0
-    monkeypatch.setitem(sys.modules, "jaxves.sweep", fake)
-    assert cli.main(["sweep", "--beta", "1:3", "--help"]) == 0
-    assert seen["argv"] == ["--beta", "1:3", "--help"]
+
+@pytest.mark.parametrize("argv, message", [
+    (["--n", "10"], "error: --n = 10 must be a multiple of 4 in [8, inf)"),
+    (["--dt", "2"], "error: --dt = 2.0 is outside the valid range (0, 1]"),
+    (["--sigma-r", "0"], "error: --sigma-r = 0.0 is outside the valid range (0, inf)"),
+    (["--nbeta", "0"], "error: --nbeta = 0 must be >= 1"),
+    (["--devices", "0"], "error: --devices = 0 must be >= 1"),
+])
+def test_sweep_bad_options_give_one_line_and_exit_2(argv, message, tmp_path, capsys):
+    assert cli.main(["sweep", *argv, "--out", str(tmp_path / "x.nc"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert err == message + "\n"
+    assert not (tmp_path / "x.nc").exists()
+
+
+def test_folder_named_like_a_preset_does_not_shadow_it(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "up-2tm").mkdir()
+    assert cli.resolve_target("up-2tm").preset == "up-2tm"
+    (tmp_path / "mine").write_text(TINY_TOML)  # an existing file is a configuration, extension or not
+    assert cli.resolve_target("mine").name == "tiny"
+    (tmp_path / "folder").mkdir()
+    with pytest.raises(cli.ConfigError, match="'folder' is a directory, not a TOML file"):
+        cli.resolve_target("folder")
+
+
+def test_run_refuses_to_overwrite_a_data_file(tmp_path, monkeypatch, capsys):
+    """`jaxves run up-2tm --out up-2tm` twice: the second finds the preset, and refuses to replace the data."""
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "up-2tm").mkdir()
+    nc = tmp_path / "up-2tm" / "up-2tm.nc"
+    nc.write_bytes(b"an earlier run")
+    assert cli.main(["run", "up-2tm", "--out", "up-2tm", *FAST, "--no-animation"]) == 2
+    err = capsys.readouterr().err
+    assert err == (f"error: {os.path.join('up-2tm', 'up-2tm.nc')} exists; pass --overwrite to replace it "
+                   "(or --name / --out for another file)\n")
+    assert nc.read_bytes() == b"an earlier run" and sorted(p.name for p in nc.parent.iterdir()) == ["up-2tm.nc"]
+    assert cli.main(["run", "up-2tm", "--out", "up-2tm", *FAST, "--no-animation", "--overwrite"]) == 0
+    assert io.load(nc)[1]["complete"] and (tmp_path / "up-2tm" / "up-2tm_shapes.png").is_file()
+
+
+def test_gallery_config_is_in_the_repository_and_loads():
+    gallery = (ROOT / "docs" / "gallery.md").read_text()
+    assert "jaxves run docs/configs/bp-tm-lab.toml" in gallery
+    path = ROOT / "docs" / "configs" / "bp-tm-lab.toml"
+    spec = cli.load_config(path)
+    assert spec.name == "bp-tm-lab" and spec.pulse.describe() == "BP(10.5,10.5)"
+    assert float(spec.physics.beta) == pytest.approx(1.999, abs=1e-3) and float(spec.physics.chi) == pytest.approx(0.01)
+    assert spec.dimensional.t_c == pytest.approx(0.01) and (spec.numerics.n, spec.numerics.dt) == (32, 0.01)
+    shown = gallery.split("```toml\n", 1)[1].split("```", 1)[0]  # the configuration the gallery prints
+    assert tomllib.loads(shown) == tomllib.loads(path.read_text())
 
 
 def test_config_times_in_t_m_and_microseconds():
@@ -331,7 +378,7 @@ def test_preset_in_config_is_overridden_by_sections():
 
 @pytest.mark.parametrize("nu, branch", [(0.9, "prolate"), (0.9, "oblate"), (0.95, "prolate"), (0.99, "oblate")])
 def test_spheroid_aspect_ratio_matches_geometry(nu, branch):
-    q = cli.spheroid_aspect_ratio(nu, branch)
+    q = shapes.spheroid_aspect_ratio(nu, branch)
     assert (q > 1) == (branch == "prolate")
     assert float(geometry.reduced_volume(geometry.spheroid(q, n=64))) == pytest.approx(nu, abs=1e-9)
 
@@ -343,14 +390,3 @@ def test_auto_save_every_hits_shape_times_and_switches():
     assert cli.auto_save_every(1.0, 0.05) == 0.05
     every = cli.auto_save_every(44.0, 0.01, [math.pi])  # nothing fits: the largest round interval
     assert every == 0.25
-
-
-def test_progress_bar_reports_eta():
-    import io as _io
-
-    stream = _io.StringIO()
-    bar = cli.ProgressBar(10.0, stream=stream)
-    bar(2.0, 10.0)
-    bar(4.0, 10.0)
-    lines = stream.getvalue().splitlines()
-    assert len(lines) == 2 and "ETA --:--" in lines[0] and "40.0%" in lines[1] and "ETA 00:" in lines[1]

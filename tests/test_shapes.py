@@ -215,8 +215,8 @@ def test_branch_table():
 @pytest.mark.parametrize(
     "kwargs,match",
     [
-        (dict(nu=0.0), r"nu = 0.0 is outside the valid range \(0.0, 1.0\)"),
-        (dict(nu=1.0), r"nu = 1.0 is outside the valid range \(0.0, 1.0\)"),
+        (dict(nu=0.0), r"nu = 0.0 is outside the valid range \(0, 1\)"),
+        (dict(nu=1.0), r"nu = 1.0 is outside the valid range \(0, 1\)"),
         (dict(nu=1.3), r"nu .*outside the valid range"),
         (dict(nu=-0.2), r"nu .*outside the valid range"),
         (dict(nu=float("nan")), r"nu must be finite"),

@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 import jaxves
-from jaxves import integrate, pulses, sweep
+from jaxves import cli, integrate, io, pulses, sweep
 
 T_END = 2.0
 NUMERICS = jaxves.Numerics(n=16, dt=0.1)
@@ -91,8 +91,9 @@ def test_batch_equals_one_by_one_and_unstable_member_is_flagged(reference):
     ds, _ = reference
     assert int(ds.attrs["complete"]) == 1 and np.all(ds["done"].values == 1)
     assert ds.attrs["batching"] == "map"
-    run = eqx.filter_jit(integrate.trajectory)
-    shape = jaxves.shapes.stress_free_shape(0.9, "prolate", n=16)
+    run = eqx.filter_jit(lambda shape, physics, pulse, n_steps: jaxves.solve(
+        shape, physics, pulse, T_END, NUMERICS, jaxves.SaveAt(steps=True), n_steps=n_steps))
+    shape = jaxves.initial_shape(0.9, 16)
     for i in range(ds.sizes["member"]):
         beta, width = float(ds["beta"][i]), float(ds["width"][i])
         if beta > 100:  # blows up: flagged with a failure time, frozen at its last good state
@@ -105,7 +106,8 @@ def test_batch_equals_one_by_one_and_unstable_member_is_flagged(reference):
         n_steps = pulse.steps(T_END, NUMERICS.dt, NUMERICS.ramp())
         assert sum(n_steps) == int(ds["steps"][i])
         physics = eqx.tree_at(lambda p: p.beta, BASE, jnp.asarray(beta))
-        state, (scalars, _) = run(shape, physics, pulse, T_END, n_steps, NUMERICS)
+        sol = run(shape, physics, pulse, n_steps)
+        state, scalars = sol.state, sol.steps
         assert int(state.status) == 0 and abs(float(state.t) - T_END) < 1e-12
         np.testing.assert_allclose(ds["final_r"][i].values, np.asarray(state.r), rtol=0, atol=1e-10)
         np.testing.assert_allclose(ds["final_z"][i].values, np.asarray(state.z), rtol=0, atol=1e-10)
@@ -132,7 +134,7 @@ def test_resume_after_interruption(reference, tmp_path):
 
     with pytest.raises(KeyboardInterrupt):
         sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END, NUMERICS, path, chunk_size=2, on_chunk=stop)
-    partial = sweep.load_sweep(path)
+    partial = io.load_sweep(path)
     first = np.nonzero(partial["done"].values == 1)[0]
     assert first.tolist() == [0, 1] and int(partial.attrs["complete"]) == 0
     assert np.all(np.isnan(partial["final_aspect_ratio"].values[2:]))
@@ -141,7 +143,7 @@ def test_resume_after_interruption(reference, tmp_path):
     sweep.run_sweep(BASE, pulses.unipolar, GRID, T_END, NUMERICS, path, chunk_size=2,
                     on_chunk=lambda info: seen.append(info["members"].tolist()))
     assert seen == [[2, 3]]  # the finished chunk is not recomputed
-    final = sweep.load_sweep(path)
+    final = io.load_sweep(path)
     assert int(final.attrs["complete"]) == 1
     _assert_same(final, ds, tol=0.0)
     assert final["chunk"].values.tolist() == [0, 0, 1, 1]
@@ -156,7 +158,7 @@ def test_resume_after_interruption(reference, tmp_path):
 
 def test_as_grid(reference):
     ds, _ = reference
-    g = sweep.as_grid(ds)
+    g = io.as_grid(ds)
     assert g["status"].dims == ("width", "beta")
     np.testing.assert_array_equal(g["width"].values, GRID["width"])
     assert g["status"].sel(beta=1.0).values.tolist() == [0, 0]
@@ -168,10 +170,24 @@ def test_sharded_two_devices_equals_single_device(reference, sharded_job):
     proc, out = sharded_job
     stdout, stderr = proc.communicate(timeout=240)
     assert proc.returncode == 0, stderr[-3000:]
-    sharded = sweep.load_sweep(out)
+    sharded = io.load_sweep(out)
     assert int(sharded.attrs["n_devices"]) == 2
     _assert_same(sharded, ds, tol=1e-12)
 
 
-def test_cli_usage_error():
-    assert sweep.cli_main(["--pulse", "up", "--n", "10", "--out", "/nonexistent/x.nc"]) == 2
+def test_command_line_sweep_equals_the_api_and_draws_the_maps(reference, tmp_path, capsys):
+    """`jaxves sweep` over the same members (beta outer, width inner) gives the reference's results."""
+    ds, _ = reference
+    out, png = tmp_path / "cli.nc", tmp_path / "cli.png"
+    rc = cli.main(["sweep", "--pulse", "up", "--beta-range", "1", "1e4", "--nbeta", "2",
+                   "--width-range", "0.72", "0.78", "--nwidth", "2", "--n", "16", "--dt", "0.1", "--t-end", str(T_END),
+                   "--chunk-size", "2", "--batching", "map", "--devices", "1", "--out", str(out), "--plot", str(png)])
+    captured = capsys.readouterr()
+    assert rc == 1  # the beta = 1e4 members blow up
+    assert f"wrote {out}: 4 members, 2 failed" in captured.out and "4 / 4 members" in captured.err
+    assert png.is_file() and png.stat().st_size > 10000
+    mine = io.load_sweep(out)
+    assert mine.attrs["pulse_label"] == "UP(w)" and int(mine.attrs["numerics_n"]) == 16
+    order = [int(np.flatnonzero((ds["beta"].values == b) & (ds["width"].values == w))[0])
+             for b, w in zip(mine["beta"].values, mine["width"].values)]
+    _assert_same(mine, ds.isel(member=order), tol=1e-12)
