@@ -38,14 +38,14 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 
 
 def members(count, t_end, dt, n):
-    """Inputs (r0, z0, physics, dts, levels) of `count` UP members, all padded to one step count."""
+    """Inputs (r0, z0, physics, dts, levels, restarts) of `count` UP members, all padded to one step count."""
     rng = np.random.default_rng(0)
     betas = rng.uniform(0.5, 4.0, count)
     widths = rng.uniform(0.0, 31.5, count)
     ps = [pulses.unipolar(float(w)) for w in widths]
     numerics = jaxves.Numerics(n=n, dt=dt)
     sched = [sweep.member_schedule(p, t_end, numerics) for p in ps]
-    length = max(s[2] for s in sched)
+    length = max(s[3] for s in sched)
     sched = [sweep.member_schedule(p, t_end, numerics, length) for p in ps]
     shape = jaxves.shapes.stress_free_shape(0.9, "prolate", n=n)
     physics = jaxves.Physics(nu=jnp.full(count, 0.9), chi=jnp.full(count, 0.01), beta=jnp.asarray(betas),
@@ -53,7 +53,7 @@ def members(count, t_end, dt, n):
                              conductance=jnp.zeros(count))
     r0 = np.tile(np.asarray(shape.r), (count, 1))
     z0 = np.tile(np.asarray(shape.z), (count, 1))
-    return (r0, z0, physics, np.stack([s[0] for s in sched]), np.stack([s[1] for s in sched]))
+    return (r0, z0, physics, *(np.stack([s[k] for s in sched]) for k in range(3)))
 
 
 def take(inputs, idx):

@@ -137,6 +137,12 @@ PULSE_PARAMS = {
     "schedule": ("times", "amplitudes"),
 }
 _PULSE_TIMES = {"width", "d1", "d2", "width1", "width2", "times", "rise_time"}
+#: smooth waveforms (jaxves.waveforms): required and optional keys of each kind
+WAVEFORM_PARAMS = {
+    "ac": (("frequency",), ("width", "phase", "amplitude")),
+    "exponential": (("tau",), ("amplitude",)),
+    "waveform": (("file",), ()),
+}
 RUN_KEYS = ("preset", "name", "t_end", "save_every", "shape_times", "start", "branch")
 _RUN_TIMES = {"t_end", "save_every", "shape_times"}
 SECTIONS = ("physics", "dimensional", "pulse", "numerics", "run")
@@ -202,7 +208,8 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
     base = _run_preset(run)
     physics, dimensional = _read_physics(data, base)
     scales = (float(physics.t_m), dimensional.t_c if dimensional is not None else None)
-    pulse = _read_pulse(data["pulse"], scales) if "pulse" in data else (base.pulse if base else pulses.dc())
+    pulse = _read_pulse(data["pulse"], scales, dimensional, source) if "pulse" in data else (
+        base.pulse if base else pulses.dc())
     numerics = _read_numerics(data.get("numerics", {}))
     spec = RunSpec(name=name, physics=physics, pulse=pulse, t_end=0.0, numerics=numerics, dimensional=dimensional,
                    source=source)
@@ -288,12 +295,16 @@ def _time_value(section: str, sec: dict, key: str, scales, lo=0.0, lo_open=True)
     return _parse_time(f"[{section}] {key}", value, t_m, lo, lo_open)
 
 
-def _read_pulse(sec: dict, scales):
-    """The Pulse of a [pulse] section (kind and its parameters, PULSE_PARAMS)."""
+def _read_pulse(sec: dict, scales, dimensional=None, source: str = ""):
+    """The Pulse of a [pulse] section (kind and its parameters, PULSE_PARAMS), or the drive of a
+    smooth waveform (WAVEFORM_PARAMS)."""
     sec = dict(sec)
+    kinds = tuple(PULSE_PARAMS) + tuple(WAVEFORM_PARAMS)
     if "kind" not in sec:
-        raise ConfigError(f"[pulse] kind is required (one of {', '.join(PULSE_PARAMS)})")
-    kind = _check_choice("[pulse] kind", sec.pop("kind"), tuple(PULSE_PARAMS))
+        raise ConfigError(f"[pulse] kind is required (one of {', '.join(kinds)})")
+    kind = _check_choice("[pulse] kind", sec.pop("kind"), kinds)
+    if kind in WAVEFORM_PARAMS:
+        return _read_waveform(kind, sec, scales, dimensional, source)
     allowed = PULSE_PARAMS[kind] + ("rise_time",)
     valid = set(allowed) | {k + "_us" for k in allowed if k in _PULSE_TIMES}
     for key in sec:
@@ -324,6 +335,69 @@ def _read_pulse(sec: dict, scales):
         return getattr(pulses, kind)(**values)
     except ValueError as e:
         raise ConfigError(f"[pulse] {e}") from None
+
+
+def _read_waveform(kind: str, sec: dict, scales, dimensional, source: str):
+    """The drive of an ac, exponential or waveform [pulse] section: frequency in 1/t_c or
+    frequency_hz / frequency_khz, times in t_c (or t_m multiples) or *_us, a CSV file of columns
+    t (t_c) or t_s (seconds) and e (relative to E0) or E_V_per_m."""
+    required, optional = WAVEFORM_PARAMS[kind]
+    t_c = scales[1]
+    valid = set(required + optional) | {k + "_us" for k in ("width", "tau")} | {"frequency_hz", "frequency_khz"}
+    for key in sec:
+        if key not in valid or (key.startswith("frequency") and kind != "ac"):
+            raise ConfigError(f"[pulse] unknown key {key!r} for kind = {kind!r}")
+    if kind == "waveform":
+        if "file" not in sec:
+            raise ConfigError("[pulse] file is required for kind = 'waveform' (a CSV file: t or t_s, e or E_V_per_m)")
+        return _read_trace(os.path.join(os.path.dirname(source or "."), str(sec["file"])), t_c, dimensional)
+    values = {k: _check_number(f"[pulse] {k}", sec[k]) for k in ("phase", "amplitude") if k in sec}
+    for key in ("width", "tau"):
+        v = _time_value("pulse", sec, key, scales) if key in required + optional else None
+        if v is not None:
+            values[key] = v
+    if kind == "ac":
+        values["frequency"] = _frequency(sec, t_c)
+    if kind == "exponential" and "tau" not in values:
+        raise ConfigError("[pulse] tau (or tau_us) is required for kind = 'exponential'")
+    try:
+        return getattr(pulses, kind)(**values)
+    except ValueError as e:
+        raise ConfigError(f"[pulse] {e}") from None
+
+
+def _frequency(sec: dict, t_c) -> float:
+    """The cyclic frequency in 1/t_c of an ac section (frequency, frequency_hz or frequency_khz)."""
+    given = [k for k in ("frequency", "frequency_hz", "frequency_khz") if k in sec]
+    if len(given) != 1:
+        raise ConfigError("[pulse] give exactly one of frequency (1/t_c), frequency_hz, frequency_khz for kind = 'ac'")
+    key = given[0]
+    value = _check_number(f"[pulse] {key}", sec[key], 0.0, lo_open=True)
+    if key == "frequency":
+        return value
+    if t_c is None:
+        raise ConfigError(f"[pulse] {key} needs a [dimensional] section (Hz are converted with t_c)")
+    return value * (1e3 if key == "frequency_khz" else 1.0) * t_c
+
+
+def _read_trace(path: str, t_c, dimensional):
+    """A recorded waveform from a CSV file with a header: columns t (t_c) or t_s (s), and e (units of
+    E0) or E_V_per_m (needs [dimensional] E0)."""
+    try:
+        data = np.genfromtxt(path, delimiter=",", names=True)
+    except OSError:
+        raise ConfigError(f"[pulse] file {path!r} cannot be read") from None
+    names = data.dtype.names or ()
+    if not ({"t", "t_s"} & set(names) and {"e", "E_V_per_m"} & set(names)):
+        raise ConfigError(f"[pulse] file {path!r} needs a header with columns t or t_s, and e or E_V_per_m")
+    if ("t_s" in names or "E_V_per_m" in names) and dimensional is None:
+        raise ConfigError(f"[pulse] file {path!r} is in SI units (t_s, E_V_per_m): add a [dimensional] section")
+    times = data["t"] if "t" in names else data["t_s"] / t_c
+    values = data["e"] if "e" in names else data["E_V_per_m"] / dimensional.E0
+    try:
+        return pulses.waveform(np.atleast_1d(times), np.atleast_1d(values))
+    except ValueError as e:
+        raise ConfigError(f"[pulse] file {path!r}: {e}") from None
 
 
 def _read_numerics(sec: dict) -> Numerics:

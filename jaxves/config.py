@@ -19,6 +19,7 @@ from ._checks import format_interval, in_range, is_concrete
 
 SCHEMES = ("sbdf1", "sbdf2")
 SYMMETRIES = ("auto", "mirror", "none")
+FIELD_MODELS = ("resolved", "averaged")
 NODES_PER_PANEL = (1, 2, 4)
 #: n (intervals of the generating curve) must be a multiple of this
 N_MULTIPLE = 4
@@ -44,7 +45,7 @@ RANGES = {
     "steps_per_scale": (4, 1e5, False, False),
 }
 #: fields with a fixed set of values
-CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL}
+CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS}
 
 
 class Physics(eqx.Module):
@@ -134,6 +135,10 @@ class Numerics(eqx.Module):
     steps_per_scale: steps per time scale of a smooth waveform (the period of an
         AC field, a decay time, a sample spacing; ``jaxves.waveforms``): the step is
         at most min(dt, time_scale / steps_per_scale).
+    field_model: 'resolved' (the field and the membrane charging in time) or 'averaged'
+        (an AC drive, envelope(t) sin(2 pi f t): the steady-periodic TMP phasor on the
+        current shape and the period-averaged Maxwell traction; steps follow the envelope
+        and the shape, not the period; ``jaxves.electric.ElectricOperator.periodic_charge``).
     """
 
     n: int = eqx.field(static=True, default=32)
@@ -150,6 +155,7 @@ class Numerics(eqx.Module):
     switch_window: float = eqx.field(static=True, default=1.0)
     symmetry: str = eqx.field(static=True, default="auto")
     steps_per_scale: int = eqx.field(static=True, default=32)
+    field_model: str = eqx.field(static=True, default="resolved")
 
     def __check_init__(self):
         _check_fields(self)

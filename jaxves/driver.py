@@ -23,7 +23,7 @@ from .geometry import Shape, reduced_volume
 from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
 from .progress import ProgressBar
 from .shapes import initial_shape
-from .solver import advance, plan_steps, prepare, start_fields
+from .solver import advance, field_drive, plan_steps, prepare, start_fields, step_numerics
 
 __all__ = ["simulate", "SimulationError", "frame_times"]
 
@@ -115,10 +115,12 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     check_range("save_every", save_every, 0.0, low_open=True)
     check_range("steps_per_chunk", steps_per_chunk, 1)
     check_range("frames_per_chunk", frames_per_chunk, 1)
-    stepper = make_step(physics, numerics)
-    n_steps = plan_steps(pulse, t_end, numerics)
-    _, dts, levels = (np.asarray(x) for x in pulse.step_times(t_end, n_steps, numerics.ramp()))
-    restarts = pulse.restarts(n_steps)
+    pulse_steps, omega = field_drive(pulse, numerics)
+    stepper = make_step(physics, numerics, omega=omega)
+    n_steps = plan_steps(pulse_steps, t_end, numerics)
+    _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_numerics(
+        pulse_steps, numerics).ramp()))
+    restarts = pulse_steps.restarts(n_steps)
     level0 = jnp.asarray(levels[0])
     state, hist, fields0, scalars0, nu_shape = _start(stepper, shape, level0)
     if abs(float(nu_shape) - float(physics.nu)) > 1e-3:

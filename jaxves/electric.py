@@ -55,6 +55,19 @@ class ElectricOperator(eqx.Module):
         sol = jnp.linalg.solve(coupled, jnp.concatenate([amplitude * self.rhs_field, phi_hat]))
         return sol[2 * n1:], sol[:n1], sol[n1:2 * n1]
 
+    def periodic_charge(self, amplitude, omega, conductance):
+        """Steady-periodic phasors (Phi_m, phi_i, q) for the field e(t) = Re(amplitude exp(i omega t)):
+        the charging equation i omega Phi_m = E_n,out(Phi_m) - g Phi_m on this operator (one complex
+        (3(n+1))-dimensional solve; the bulk is quasi-static in the capacitor model, so only the
+        membrane term carries the frequency)."""
+        n1 = self.rhs_phi.shape[-1]
+        eye = jnp.eye(n1)
+        coupled = jnp.block([[self.system, -self.rhs_phi],
+                             [jnp.zeros((n1, n1)), eye, (1j * omega + conductance) * eye]])
+        rhs = jnp.concatenate([amplitude * self.rhs_field, jnp.zeros(n1)]).astype(coupled.dtype)
+        sol = jnp.linalg.solve(coupled, rhs)
+        return sol[2 * n1:], sol[:n1], sol[n1:2 * n1]
+
     def flux_response(self):
         """(dq/dphi_m, q at phi_m = 0 and e = 1) as dense arrays (for analysis and tests)."""
         n1 = self.rhs_phi.shape[-1]
@@ -92,6 +105,27 @@ class ElectricState(eqx.Module):
     dphi_m_dt: jax.Array
 
 
+def _surface_fields(phi_in, q, phi_m, physics, geo):
+    """(E_n_out, E_n_in, E_t_out, E_t_in) at the nodes from the solution (phi_i, q) and phi_m
+    (real, or complex phasors: the tangential derivative acts on both parts)."""
+    def tangential(phi):
+        return -(arc_derivative(jnp.real(phi), geo.speed, odd=False)
+                 + 1j * arc_derivative(jnp.imag(phi), geo.speed, odd=False)) if jnp.iscomplexobj(phi) else \
+            -arc_derivative(phi, geo.speed, odd=False)
+
+    return -q, -q / physics.sigma_r, tangential(phi_in - phi_m), tangential(phi_in)
+
+
+def _maxwell(a, b, eps_r):
+    """The symmetric bilinear form of the Maxwell traction jump (tau_n, tau_t) of two field sets
+    (E_n_out, E_n_in, E_t_out, E_t_in): _maxwell(E, E, eps_r) is the instantaneous traction."""
+    no, ni, to, ti = a
+    no_, ni_, to_, ti_ = b
+    tau_n = 0.5 * ((no * no_ - to * to_) - eps_r * (ni * ni_ - ti * ti_))
+    tau_t = 0.5 * ((no * to_ + to * no_) - eps_r * (ni * ti_ + ti * ni_))
+    return tau_n, tau_t
+
+
 def fields(shape: Shape, phi_m, amplitude, physics, op: ElectricOperator, geo: Geometry | None = None,
            solution=None) -> ElectricState:
     """Fields and tractions for a given transmembrane potential on an assembled operator.
@@ -100,16 +134,22 @@ def fields(shape: Shape, phi_m, amplitude, physics, op: ElectricOperator, geo: G
     """
     geo = geometry(shape) if geo is None else geo
     phi_in, q = op.solve(phi_m, amplitude) if solution is None else solution
-    phi_out = phi_in - phi_m
-    E_n_out = -q
-    E_n_in = -q / physics.sigma_r
-    E_t_out = -arc_derivative(phi_out, geo.speed, odd=False)
-    E_t_in = -arc_derivative(phi_in, geo.speed, odd=False)
-    tau_n = 0.5 * ((E_n_out**2 - E_t_out**2) - physics.eps_r * (E_n_in**2 - E_t_in**2))
-    tau_t = E_n_out * E_t_out - physics.eps_r * E_n_in * E_t_in
+    e = _surface_fields(phi_in, q, phi_m, physics, geo)
+    tau_n, tau_t = _maxwell(e, e, physics.eps_r)
     return ElectricState(
-        phi_in=phi_in, phi_out=phi_out, E_n_out=E_n_out, E_n_in=E_n_in, E_t_out=E_t_out, E_t_in=E_t_in,
-        tau_n=tau_n, tau_t=tau_t, dphi_m_dt=E_n_out - physics.conductance * phi_m)
+        phi_in=phi_in, phi_out=phi_in - phi_m, E_n_out=e[0], E_n_in=e[1], E_t_out=e[2], E_t_in=e[3],
+        tau_n=tau_n, tau_t=tau_t, dphi_m_dt=e[0] - physics.conductance * phi_m)
+
+
+def averaged_tractions(phi_m, solution, physics, geo: Geometry):
+    """Period-averaged Maxwell traction (tau_n, tau_t) of a time-harmonic field from its phasors
+    (Phi_m and the (phi_i, q) of ``ElectricOperator.periodic_charge``): <a b> = Re(A conj(B)) / 2
+    for a(t) = Re(A exp(i omega t)). The oscillating part at 2 omega has the same magnitude and
+    mean zero: the averaged model keeps only the mean (its effect on the shape is O(omega^-1)
+    smaller when the period is short against the shape's response times)."""
+    e = _surface_fields(*solution, phi_m, physics, geo)
+    tau_n, tau_t = _maxwell(e, tuple(jnp.conj(x) for x in e), physics.eps_r)
+    return 0.5 * jnp.real(tau_n), 0.5 * jnp.real(tau_t)
 
 
 def traction(tau_n, tau_t, geo: Geometry):

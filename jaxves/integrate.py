@@ -144,6 +144,7 @@ class Stepper(eqx.Module):
 
     physics: Physics
     rule: quadrature.Rule
+    omega: jax.Array | None
     numerics: Numerics = eqx.field(static=True)
     unit_viscosity_ratio: bool = eqx.field(static=True)
 
@@ -166,7 +167,10 @@ class Stepper(eqx.Module):
         frozen = Shape(x_star[:n1], x_star[n1:])
         geo = geometry(frozen)
         layers = quadrature.layer_operators(rule, frozen, mirror=numerics.mirror)
-        phi_new, tau_n, tau_t = self._charge(frozen, geo, layers, phi_hat, level, gamma, dt)
+        if numerics.field_model == "averaged":
+            phi_new, tau_n, tau_t = self._averaged(frozen, geo, layers, level)
+        else:
+            phi_new, tau_n, tau_t = self._charge(frozen, geo, layers, phi_hat, level, gamma, dt)
         x_new, zeta = self._move(frozen, geo, layers, x_star, x_hat, state.zeta, tau_n, tau_t, gamma, dt)
         new_shape = Shape(x_new[:n1].at[0].set(0.0).at[-1].set(0.0), x_new[n1:])
         fields = jnp.stack([new_shape.r, new_shape.z, phi_new, zeta, tau_n, tau_t])
@@ -213,6 +217,26 @@ class Stepper(eqx.Module):
 
         field_free = (level == 0.0) & (jnp.max(jnp.abs(phi_hat)) == 0.0)
         return jax.lax.cond(field_free, discharged, charge, None)
+
+    def _averaged(self, frozen, geo, layers, level):
+        """Steps 1-2 of the period-averaged model (numerics.field_model = 'averaged'): the
+        steady-periodic TMP phasor Phi of the field level * sin(omega t) on the frozen shape and the
+        period-averaged tractions; phi_m holds the TMP amplitude in phase with the north pole,
+        Re(Phi conj(Phi_pole)) / |Phi_pole| (odd about the equator, like phi_m)."""
+        physics = self.physics
+
+        def averaged(_):
+            op = electric.operator(frozen, physics, self.rule, geo, layers)
+            phasor, phi_in, flux = op.periodic_charge(level, self.omega, physics.conductance)
+            tau_n, tau_t = electric.averaged_tractions(phasor, (phi_in, flux), physics, geo)
+            pole = phasor[0] / jnp.sqrt(jnp.real(phasor[0] * jnp.conj(phasor[0])) + 1e-300)
+            return jnp.real(phasor * jnp.conj(pole)), tau_n, tau_t
+
+        def off(_):
+            zero = jnp.zeros_like(frozen.r)
+            return zero, zero, zero
+
+        return jax.lax.cond(level == 0.0, off, averaged, None)
 
     def _move(self, frozen, geo, layers, x_star, x_hat, zeta_prev, tau_n, tau_t, gamma, dt):
         """Step 3: tension-constrained Stokes with linearly implicit bending; returns (X^{n+1}, zeta)."""
@@ -277,8 +301,9 @@ def relabelled_history(stepper, fields, angles):
     return _symmetrised(fields) if stepper.numerics.mirror else fields
 
 
-def make_step(physics: Physics, numerics: Numerics, rule: quadrature.Rule | None = None) -> Stepper:
-    """The step of this physics and numerics (rule: the quadrature of numerics.n, built if None).
+def make_step(physics: Physics, numerics: Numerics, rule: quadrature.Rule | None = None, omega=None) -> Stepper:
+    """The step of this physics and numerics (rule: the quadrature of numerics.n, built if None;
+    omega: the angular frequency of the AC field of the averaged field model).
 
     numerics.symmetry 'auto' is read as 'none' here (resolve it first with ``resolve_symmetry``).
     """
@@ -287,5 +312,7 @@ def make_step(physics: Physics, numerics: Numerics, rule: quadrature.Rule | None
     # the fields that only plan the steps (dt, the graded steps after switches) are set to their
     # defaults in the step's static numerics, so that one compiled program serves every dt
     planning = {name: getattr(Numerics, name) for name in ("dt", "switch_start", "switch_window", "steps_per_scale")}
-    return Stepper(physics=physics, rule=rule, numerics=dataclasses.replace(numerics, **planning),
+    if (numerics.field_model == "averaged") != (omega is not None):
+        raise ValueError("make_step: omega is the AC frequency of numerics.field_model = 'averaged' (and only of it)")
+    return Stepper(physics=physics, rule=rule, omega=omega, numerics=dataclasses.replace(numerics, **planning),
                    unit_viscosity_ratio=physics.is_unit_viscosity_ratio())

@@ -31,7 +31,7 @@ TIME = Field("t", "t_c", "time (units of t_c = a C_m / sigma_e)")
 SCALARS = (
     Field("aspect_ratio", "1", "aspect ratio (max z - min z) / (2 max r): > 1 prolate, < 1 oblate"),
     Field("pole_ratio", "1", "pole-to-pole length over maximum diameter, (z_north - z_south) / (2 max r)"),
-    Field("tmp_pole", "E0 a", "transmembrane potential phi_m at the north pole"),
+    Field("tmp_pole", "E0 a", "transmembrane potential phi_m at the north pole (averaged field model: its amplitude)"),
     Field("area", "a^2", "membrane area"),
     Field("volume", "a^3", "enclosed volume"),
     Field("energy", "8 pi kappa_b", "Helfrich bending energy"),
@@ -41,7 +41,8 @@ SCALARS = (
 NODES = (
     Field("r", "a", "radial coordinate of the generating curve, north pole to south pole"),
     Field("z", "a", "axial coordinate of the generating curve"),
-    Field("tmp", "E0 a", "transmembrane potential phi_m = phi_i - phi_e at the nodes"),
+    Field("tmp", "E0 a", "transmembrane potential phi_m = phi_i - phi_e at the nodes (averaged field model: "
+                         "its amplitude in phase with the north pole)"),
     Field("tension", "mu_e a / t_c", "membrane tension zeta (NaN where not computed)"),
     Field("tau_n", "eps_e eps0 E0^2", "normal Maxwell traction ((T_e - T_i).n).n"),
     Field("tau_t", "eps_e eps0 E0^2", "tangential Maxwell traction ((T_e - T_i).n).t, t from north to south pole"),

@@ -93,6 +93,14 @@ def _figure(figsize):
     return fig
 
 
+def _figure_of(ax, figsize):
+    """(figure, axes): those of ``ax``, or a new figure of ``figsize`` with one axes."""
+    if ax is not None:
+        return ax.figure, ax
+    fig = _figure(figsize)
+    return fig, fig.add_subplot()
+
+
 def _style():
     return matplotlib.rc_context(STYLE)
 
@@ -405,11 +413,7 @@ def aspect_ratio_vs_time(results, ax=None, marks="auto", *, pulses=None, dimensi
         results = {"": results}
     pulses = pulses or {}
     with _style():
-        if ax is None:
-            fig = _figure((5.0, 3.2))
-            ax = fig.add_subplot()
-        else:
-            fig = ax.figure
+        fig, ax = _figure_of(ax, (5.0, 3.2))
         t_max = 0.0
         lines = {}
         show_pole = (len(results) == 1) if pole_ratio == "auto" else bool(pole_ratio)
@@ -468,11 +472,7 @@ def tmp_along_arclength(result, times=None, *, ax=None, pulse=None, dimensional=
     pulse, idx, frame_t, fine = _selected_frames(result, times, pulse)
     colours = _time_colours(len(idx))
     with _style():
-        if ax is None:
-            fig = _figure((5.0, 3.6))
-            ax = fig.add_subplot()
-        else:
-            fig = ax.figure
+        fig, ax = _figure_of(ax, (5.0, 3.6))
         s_max = 0.0
         curves = []
         for c, i in zip(colours, idx):

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import electric, outputs
+from . import electric, outputs, waveforms
 from ._checks import check_range, is_concrete, require_x64
 from .config import Numerics, Physics
 from .geometry import Shape, with_resolution
@@ -131,6 +131,16 @@ def step_numerics(pulse, numerics: Numerics) -> Numerics:
     dt = min(numerics.dt, float(scale) / numerics.steps_per_scale)
     return numerics if dt == numerics.dt else dataclasses.replace(
         numerics, dt=dt, switch_window=max(numerics.switch_window, dt) if numerics.switch_window else 0.0)
+
+
+def field_drive(pulse, numerics: Numerics):
+    """(the drive whose steps and levels the step takes, omega): the pulse itself and None, or for
+    numerics.field_model = 'averaged' the envelope of its AC factor and 2 pi f
+    (``waveforms.split_carrier``)."""
+    if numerics.field_model != "averaged":
+        return pulse, None
+    envelope, frequency = waveforms.split_carrier(pulse)
+    return envelope, 2.0 * jnp.pi * frequency
 
 
 def _segment_steps(pulse, t_end, numerics):
@@ -317,11 +327,12 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     if is_concrete(t_end):
         check_range("t_end", t_end, 0.0, 1e6, low_open=True)
     if n_steps is None:
-        n_steps = plan_steps(pulse, t_end, numerics)
+        n_steps = plan_steps(field_drive(pulse, numerics)[0], t_end, numerics)
     n_steps = tuple(int(c) for c in n_steps)
     if len(n_steps) != pulse.n_segments:
         raise ValueError(f"n_steps = {n_steps} must have one entry per pulse segment ({pulse.n_segments})")
     shape, numerics = prepare(shape, numerics)
+    pulse, omega = field_drive(pulse, numerics)
     ts = _times(saveat.ts, "ts", t_end, t_end)
     frame_ts = _times(saveat.frames, "frames", t_end, np.zeros(0))
     total = sum(n_steps)
@@ -330,7 +341,7 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     pad = -total % group
     dts, levels = jnp.pad(dts, (0, pad)), jnp.pad(levels, (0, pad))
     restarts = jnp.pad(jnp.asarray(pulse.restarts(n_steps)), (0, pad))
-    stepper = make_step(physics, numerics)
+    stepper = make_step(physics, numerics, omega=omega)
     sol = _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, saveat.steps, group, total)
     if throw:
         sol = eqx.error_if(sol, sol.status != STATUS_OK, "jaxves.solve: the run went unstable (status != 0); "

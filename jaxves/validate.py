@@ -5,7 +5,7 @@
     python -m jaxves.validate --n 16 --t-end 2 --cases dc-beta2 --out /tmp/v   # quick smoke run
 
 For every preset the run is checked against what the seed reports
-(DESIGN.md section 5, reference/paper.json) and repeated at a finer resolution
+(the outcomes the seed paper reports, tests/data/paper.json) and repeated at a finer resolution
 (--fine-n, --fine-dt) to tell whether the outcome (transition sequence, final
 shape kind) and the final aspect ratio (to --ar-tol) are converged. A case is
 PASS when the coarse run agrees with the seed, and FINDING otherwise (with the
@@ -28,6 +28,7 @@ by the caller.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import datetime
 import json
 import math
@@ -35,12 +36,20 @@ import os
 import platform
 import sys
 import time
+import warnings
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
+from . import plot, presets, shapes
+from ._checks import require_x64
+from .config import SCHEMES, Numerics, Physics
+from .driver import simulate
 from .runtime import enable_compilation_cache, limit_blas_threads, limit_xla_threads
 
 DEFAULT_OUT = os.path.join("benchmarks", "results", "validation")
+START_PAIR = ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid")  # the two starts of DC beta = 4.6
 BETA2_PULSES = ("dc-beta2", "up-half-tm", "bp-half-tm", "up-tm", "bp-tm", "up-2tm")
 SEED_CONSERVATION_N220 = dict(dA=(0.0041, 0.0006, 0.0019), dV=(0.0089, 0.0098, 0.0101))  # percent
 
@@ -50,37 +59,16 @@ SEED_CONSERVATION_N220 = dict(dA=(0.0041, 0.0006, 0.0019), dV=(0.0089, 0.0098, 0
 # --------------------------------------------------------------------------
 def physics_of(preset):
     """jaxves.Physics with array leaves, so that every preset shares one compiled program per (n, dt)."""
-    import jax.numpy as jnp
-
-    from .config import Physics
-
     return Physics(**{k: jnp.asarray(float(v), dtype=jnp.float64) for k, v in preset.physics.items()})
 
 
-_SHAPES: dict = {}
-
-
 def initial_shape(preset, n):
-    """The preset's initial shape (stress-free or spheroid at nu, on its branch), cached."""
-    from . import cli, geometry, shapes
-
-    nu = float(preset.physics["nu"])
-    key = (preset.start, preset.branch, nu, max(n, 32))
-    if key not in _SHAPES:
-        if preset.start == "stress-free":
-            _SHAPES[key] = shapes.stress_free_shape(nu, preset.branch, n=max(n, 32))
-        else:
-            _SHAPES[key] = geometry.spheroid(cli.spheroid_aspect_ratio(nu, preset.branch), n=max(n, 32))
-    return _SHAPES[key]
+    """The preset's initial shape (``shapes.initial_shape``: stress-free or spheroid at nu, on its branch)."""
+    return shapes.initial_shape(float(preset.physics["nu"]), n, preset.start, preset.branch)
 
 
 def run_case(preset, n, dt, scheme="sbdf2", t_end=None, save_every=0.05):
     """Simulate a preset; returns (Result, cpu seconds, wall seconds)."""
-    import warnings
-
-    from .config import Numerics
-    from .integrate import simulate
-
     t_end = preset.t_end if t_end is None else min(float(t_end), preset.t_end)
     shape = initial_shape(preset, n)
     numerics = Numerics(n=n, dt=dt, scheme=scheme)
@@ -94,8 +82,6 @@ def run_case(preset, n, dt, scheme="sbdf2", t_end=None, save_every=0.05):
 
 def warm_up(n, dt, scheme="sbdf2", save_every=0.05):
     """Compile the (n, dt) program once on a short DC run; returns (cpu, wall) seconds."""
-    from . import presets
-
     p = presets.get("dc-beta2")
     spf = max(1, int(round(max(save_every, dt) / dt)))
     _, cpu, wall = run_case(p, n, dt, scheme, t_end=25 * spf * dt, save_every=save_every)
@@ -227,8 +213,6 @@ def _save(fig, path):
 
 
 def figures(out, results, presets_, fine_results=None, resolution=""):
-    from . import plot
-
     files = {}
     for tag, res_set in (("", results), ("_fine", fine_results or {})):
         beta2 = {f"{LABELS[k]} ({res_set[k].sequence})": res_set[k] for k in BETA2_PULSES if k in res_set}
@@ -248,7 +232,7 @@ def figures(out, results, presets_, fine_results=None, resolution=""):
             fig = plot.shape_montage(fine, times=p.shape_times, pulse=p.pulse,
                                      title=f"{name}: {p.pulse.describe()}, sequence {fine.sequence} (fine resolution)")
             files[f"{name}_shapes_fine"] = _save(fig, os.path.join(out, f"{name}_shapes_fine.png"))
-    pair = [k for k in ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid") if k in results]
+    pair = [k for k in START_PAIR if k in results]
     if len(pair) == 2:
         fig = plot.aspect_ratio_vs_time({f"{k.split('-')[-1]} start ({results[k].sequence})": results[k] for k in pair},
                                         pole_ratio=True,
@@ -280,6 +264,21 @@ def _machine():
             f"load average at start {load[0]:.2f} {load[1]:.2f} {load[2]:.2f}")
 
 
+def _table_row(r):
+    """The line of one case in the report's table."""
+    c, f = r["coarse"], r.get("fine")
+    if f is None:
+        conv = "n/a"
+    elif r["converged"] is None:
+        conv = "n/a (a run stopped)"
+    else:
+        conv = "yes" if r["converged"] else f"no ({'outcome' if not r['same_outcome'] else 'dAR'} {r['dar']:.3g})"
+    verdict = "-" if r["ok"] is None else ("PASS" if r["ok"] else "FINDING")
+    return (f"| {r['name']} | {r['expect']} | {c['sequence']} | {c['final_kind']} | {c['final_ar']:.4f} | "
+            f"{c['min_ar']:.4f} | {c['max_dA']:.2e} | {c['max_dV']:.2e} | {c['cpu']:.1f} | {c['wall']:.1f} | "
+            f"{f['sequence'] if f else 'n/a'} | {_f(f['final_ar']) if f else 'n/a'} | {conv} | {verdict} |")
+
+
 def write_report(out, rows, settings, files, extra_sections):
     lines = [
         "# jaxves validation against the seed paper",
@@ -306,19 +305,7 @@ def write_report(out, rows, settings, files, extra_sections):
         "| CPU s | wall s | fine sequence | fine final AR | conv. | verdict |",
         "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in rows:
-        c, f = r["coarse"], r.get("fine")
-        if f is None:
-            conv = "n/a"
-        elif r["converged"] is None:
-            conv = "n/a (a run stopped)"
-        else:
-            conv = "yes" if r["converged"] else f"no ({'outcome' if not r['same_outcome'] else 'dAR'} {r['dar']:.3g})"
-        verdict = "-" if r["ok"] is None else ("PASS" if r["ok"] else "FINDING")
-        lines.append(
-            f"| {r['name']} | {r['expect']} | {c['sequence']} | {c['final_kind']} | {c['final_ar']:.4f} | "
-            f"{c['min_ar']:.4f} | {c['max_dA']:.2e} | {c['max_dV']:.2e} | {c['cpu']:.1f} | {c['wall']:.1f} | "
-            f"{f['sequence'] if f else 'n/a'} | {_f(f['final_ar']) if f else 'n/a'} | {conv} | {verdict} |")
+    lines += [_table_row(r) for r in rows]
     lines += ["", "## Per-case checks", ""]
     for r in rows:
         lines.append(f"- **{r['name']}** ({r['description']}): coarse: {r['check']}"
@@ -352,199 +339,265 @@ def run_validation(cases=None, n=32, dt=0.05, scheme="sbdf2", fine_n=64, fine_dt
     refine: rerun the cases that disagree with the seed, stop, or do not converge at two more
     resolutions (:func:`_refine_plan`) as evidence. Returns the list of per-case rows (dicts).
     """
-    from . import presets
-    from ._checks import require_x64
-
     require_x64()
     cases = list(cases or presets.names())
     os.makedirs(out, exist_ok=True)
-    settings = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=_machine(),
-                    command=command or "jaxves.validate.run_validation", n=n, dt=dt, scheme=scheme,
-                    fine_n=fine_n or None, fine_dt=fine_dt if fine_n else None, ar_tol=ar_tol, t_end_cap=t_end,
-                    blas=blas or f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
-    ps = {c: presets.get(c) for c in cases}
+    settings = _settings(command, blas, n=n, dt=dt, scheme=scheme, fine_n=fine_n or None,
+                         fine_dt=fine_dt if fine_n else None, ar_tol=ar_tol, t_end_cap=t_end)
+    runs = _Runs({c: presets.get(c) for c in cases}, scheme, t_end, settings, log)
     resolutions = [("coarse", n, dt)] + ([("fine", fine_n, fine_dt)] if fine_n else [])
-    results = {"coarse": {}, "fine": {}}
-    metric = {"coarse": {}, "fine": {}}
-
-    def run_level(level, nn, dd, which):
-        for c in which:  # initial shapes first (their solver has its own compile)
-            initial_shape(ps[c], nn)
-        cpu, wall = warm_up(nn, dd, scheme)
-        settings.setdefault("compile", {}).setdefault(f"n={nn} dt={dd}", (cpu, wall))
-        log(f"[{level}] n={nn} dt={dd}: compile/warm-up {cpu:.1f} s CPU, {wall:.1f} s wall")
-        results.setdefault(level, {})
-        metric.setdefault(level, {})
-        for c in which:
-            res, cpu, wall = run_case(ps[c], nn, dd, scheme, t_end=t_end)
-            results[level][c] = res
-            metric[level][c] = metrics(res, cpu, wall)
-            m = metric[level][c]
-            log(f"[{level}] {c:<22} {m['sequence']:<6} {m['final_kind']:<8} AR {m['final_ar']:.4f} "
-                f"min {m['min_ar']:.4f} dA {m['max_dA']:.1e} dV {m['max_dV']:.1e} cpu {cpu:.1f} s wall {wall:.1f} s"
-                + ("" if res.status == 0 else f"  [{res.message}]"))
-
     for level, nn, dd in resolutions:
-        run_level(level, nn, dd, cases)
+        runs.run_level(level, nn, dd, cases)
+    rows = [_case_row(c, runs, ar_tol) for c in cases]
+    pair_rows = _judge_start_pair(rows, runs)
+    refine_levels = _refine(rows, runs, resolutions, _refine_plan(n, dt, fine_n, fine_dt)) if refine and fine_n else []
+    sections = _report_sections(rows, runs, resolutions, refine_levels, pair_rows, ar_tol)
+    files = {}
+    if make_figures:
+        files = figures(out, runs.results["coarse"], runs.presets, runs.results["fine"] or None,
+                        resolution=f"n={n}, dt={dt}")
+    write_report(out, rows, settings, files, sections)
+    with open(os.path.join(out, "summary.json"), "w") as fh:
+        json.dump(dict(settings=settings, rows=rows), fh, indent=1, default=float)
+    log(f"wrote {os.path.join(out, 'report.md')}")
+    return rows
 
-    rows = []
-    for c in cases:
-        p = ps[c]
-        ok, text = check(c, results["coarse"][c], p)
-        row = dict(name=c, description=p.description, expect=p.expect, ok=ok, check=text,
-                   coarse=metric["coarse"][c])
-        if c in results["fine"]:
-            fok, ftext = check(c, results["fine"][c], p)
-            same, dar, conv = converged(metric["coarse"][c], metric["fine"][c], ar_tol)
-            stopped = metric["coarse"][c]["status"] or metric["fine"][c]["status"]
-            row.update(fine=metric["fine"][c], fine_ok=fok, fine_check=ftext, same_outcome=same, dar=dar,
-                       converged=None if stopped else conv,
-                       max_ar_diff=compare_ar(results["coarse"][c], results["fine"][c]))
-        rows.append(row)
 
-    # the beta = 4.6 pair: 'visibly different' decides their verdict
-    pair = ("dc-beta4.6-stressfree", "dc-beta4.6-spheroid")
-    pair_rows = {}
-    if all(k in cases for k in pair):
-        for level in results:
-            if all(k in results[level] for k in pair):
-                pair_rows[level] = start_difference(results[level][pair[0]], results[level][pair[1]], ps[pair[0]])
-        for r in rows:
-            if r["name"] in pair:
-                d = pair_rows["coarse"]
-                r["ok"] = bool(d["max_diff"] > 0.02)
-                r["check"] += f"; max |AR_sf - AR_sph| = {d['max_diff']:.3f} at t = {d['t_max']:.2f} (visible if > 0.02)"
+def _settings(command, blas, **options):
+    """The report's settings: date, machine, command, the ``options`` (in their order), BLAS threads."""
+    return dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=_machine(),
+                command=command or "jaxves.validate.run_validation", **options,
+                blas=blas or f"OPENBLAS_NUM_THREADS={os.environ.get('OPENBLAS_NUM_THREADS', 'unset')}")
 
-    # refinement of the cases that disagree, stop or do not converge
-    refine_levels = []
-    if refine and fine_n:
-        todo = [r["name"] for r in rows if r["ok"] is False or r.get("converged") is False
-                or r["coarse"]["status"] or r.get("fine", {}).get("status")]
-        if todo:
-            for level, nn, dd in _refine_plan(n, dt, fine_n, fine_dt):
-                if any(nn == n0 and dd == d0 for _, n0, d0 in resolutions + refine_levels):
-                    continue
-                run_level(level, nn, dd, todo)
-                refine_levels.append((level, nn, dd))
-            for r in rows:
-                if r["name"] in todo:
-                    r["refine"] = {}
-                    for level, nn, dd in refine_levels:
-                        rok, rtext = check(r["name"], results[level][r["name"]], ps[r["name"]])
-                        r["refine"][level] = dict(n=nn, dt=dd, ok=rok, check=rtext, **metric[level][r["name"]])
-    all_levels = resolutions + refine_levels
 
-    extra = []
-    # findings
-    body = []
+@dataclasses.dataclass
+class _Runs:
+    """The runs of the cases: Results and metrics by level ('coarse', 'fine', 'refine-...'), then case."""
+
+    presets: dict  # case name -> Preset
+    scheme: str
+    t_end: float | None  # cap of every preset's end time
+    settings: dict  # the report's settings (compile times are added per resolution)
+    log: object
+    results: dict = dataclasses.field(default_factory=lambda: {"coarse": {}, "fine": {}})
+    metric: dict = dataclasses.field(default_factory=lambda: {"coarse": {}, "fine": {}})
+
+    def run_level(self, level, n, dt, cases):
+        """Run ``cases`` at (n, dt) as ``level`` after one warm-up (compile) run; logs a line per case."""
+        for c in cases:  # initial shapes first (their solver has its own compile)
+            initial_shape(self.presets[c], n)
+        cpu, wall = warm_up(n, dt, self.scheme)
+        self.settings.setdefault("compile", {}).setdefault(f"n={n} dt={dt}", (cpu, wall))
+        self.log(f"[{level}] n={n} dt={dt}: compile/warm-up {cpu:.1f} s CPU, {wall:.1f} s wall")
+        self.results.setdefault(level, {})
+        self.metric.setdefault(level, {})
+        for c in cases:
+            res, cpu, wall = run_case(self.presets[c], n, dt, self.scheme, t_end=self.t_end)
+            self.results[level][c] = res
+            m = self.metric[level][c] = metrics(res, cpu, wall)
+            self.log(f"[{level}] {c:<22} {m['sequence']:<6} {m['final_kind']:<8} AR {m['final_ar']:.4f} "
+                     f"min {m['min_ar']:.4f} dA {m['max_dA']:.1e} dV {m['max_dV']:.1e} cpu {cpu:.1f} s "
+                     f"wall {wall:.1f} s" + ("" if res.status == 0 else f"  [{res.message}]"))
+
+
+def _case_row(name, runs, ar_tol):
+    """One case's row: the seed check of the coarse run and, with a fine run, its check and the convergence."""
+    p = runs.presets[name]
+    coarse = runs.metric["coarse"][name]
+    ok, text = check(name, runs.results["coarse"][name], p)
+    row = dict(name=name, description=p.description, expect=p.expect, ok=ok, check=text, coarse=coarse)
+    if name in runs.results["fine"]:
+        fine = runs.metric["fine"][name]
+        fok, ftext = check(name, runs.results["fine"][name], p)
+        same, dar, conv = converged(coarse, fine, ar_tol)
+        stopped = coarse["status"] or fine["status"]
+        row.update(fine=fine, fine_ok=fok, fine_check=ftext, same_outcome=same, dar=dar,
+                   converged=None if stopped else conv,
+                   max_ar_diff=compare_ar(runs.results["coarse"][name], runs.results["fine"][name]))
+    return row
+
+
+def _judge_start_pair(rows, runs):
+    """The beta = 4.6 start differences by level; 'visibly different' (> 0.02 in AR) decides the pair's verdict."""
+    if not all(k in runs.presets for k in START_PAIR):
+        return {}
+    pair_rows = {level: start_difference(res[START_PAIR[0]], res[START_PAIR[1]], runs.presets[START_PAIR[0]])
+                 for level, res in runs.results.items() if all(k in res for k in START_PAIR)}
+    d = pair_rows["coarse"]
     for r in rows:
-        name = r["name"]
-        ev = [f"n={n}, dt={dt}: {r['check']}"]
-        if "fine" in r:
-            ev.append(f"n={fine_n}, dt={fine_dt}: {r['fine_check']}")
-        for level, rr in r.get("refine", {}).items():
-            ev.append(f"n={rr['n']}, dt={rr['dt']}: {rr['check']} (max dA/A {rr['max_dA']:.1e}, "
-                      f"max dV/V {rr['max_dV']:.1e}, final AR {rr['final_ar']:.4f})")
-        for m_, (nn, dd) in ((r["coarse"], (n, dt)), (r.get("fine"), (fine_n, fine_dt))):
-            if m_ and (m_["step_dA"] > 1e-4 or m_["step_dV"] > 1e-4):
-                ev.append(f"largest one-step jumps at n={nn}, dt={dd}: |dA/A| {m_['step_dA']:.1e} at t = "
-                          f"{m_['t_step_dA']:.4g}, |dV/V| {m_['step_dV']:.1e} at t = {m_['t_step_dV']:.4g}")
-        oks = [r["ok"], r.get("fine_ok")] + [rr["ok"] for rr in r.get("refine", {}).values()]
-        if r["ok"] is False or r["coarse"]["status"]:
-            if all(o is False for o in oks if o is not None):
-                verdict = "disagrees with the seed at every resolution tried"
-            elif oks[-1] is True:
-                verdict = ("agrees with the seed once resolved: the default setting (coarse) is not enough for "
-                           "this case")
-            else:
-                verdict = "depends on the resolution (not converged)"
-            body.append(f"- **{name}** (seed: {r['expect']}): {verdict}. Evidence: " + "; ".join(ev) + ".")
-        elif r.get("converged") is False:
-            body.append(f"- **{name}** agrees with the seed but the final AR is not converged to "
-                        f"{ar_tol:g}: " + "; ".join(ev) + f" (max |AR diff| over time {r['max_ar_diff']:.3g}).")
-    extra.append(("Findings", body or ["None: every testable seed outcome is reproduced, and converged."]))
+        if r["name"] in START_PAIR:
+            r["ok"] = bool(d["max_diff"] > 0.02)
+            r["check"] += f"; max |AR_sf - AR_sph| = {d['max_diff']:.3f} at t = {d['t_max']:.2f} (visible if > 0.02)"
+    return pair_rows
 
-    # case-specific evidence
-    if "two-step-late" in cases:
-        body = ["Seed: the two-step pulse (beta 2 until t = 17, beta 0.7 until t = 21, then off) ends prolate, "
-                "while UP(2 t_m) = UP(21) at beta = 2 ends oblate (POPO). Both runs here, at every resolution:", "",
-                "| run | AR(17) | AR(21) | TMP pole (21) | last crossing to oblate | sequence | final AR |",
-                "|---|---|---|---|---|---|---|"]
-        for level, nn, dd in all_levels:
-            for c in ("two-step-late", "up-2tm"):
-                if c in results.get(level, {}):
-                    res = results[level][c]
-                    body.append(f"| {c}, n={nn}, dt={dd} | {_ar_at(res, 17):.4f} | {_ar_at(res, 21):.4f} | "
-                                f"{float(np.asarray(res.tmp_pole)[_at(res, 21)]):.4f} | "
-                                f"{_f(last_crossing_time(res), '{:.2f}')} | {res.sequence} | "
-                                f"{float(res.aspect_ratio[-1]):.4f} |")
-        extra.append(("Two-step late switch versus UP(2 t_m)", body))
-    if "conservation-beta4.6" in cases:
-        body = ["Percent |A - A0|/A0 and |V - V0|/V0 at t = t_m/10, t_m/2, t_m (beta = 4.6, chi = 0.02, DC, "
-                "stress-free start).", "",
-                "| run | dA % (t_m/10, t_m/2, t_m) | dV % (t_m/10, t_m/2, t_m) | steps |", "|---|---|---|---|",
-                f"| seed N=220, dt=1e-5 | {', '.join(map(str, SEED_CONSERVATION_N220['dA']))} | "
-                f"{', '.join(map(str, SEED_CONSERVATION_N220['dV']))} | 1050000 |"]
-        for level, nn, dd in all_levels:
-            if "conservation-beta4.6" in results.get(level, {}):
-                res = results[level]["conservation-beta4.6"]
-                d = conservation_rows(res, ps["conservation-beta4.6"])
-                body.append(f"| jaxves n={nn}, dt={dd} | {', '.join(f'{x:.2g}' for x in d['dA'])} | "
-                            f"{', '.join(f'{x:.2g}' for x in d['dV'])} | {len(res.t) - 1} |")
-        extra.append(("Conservation table (seed Table I)", body))
+
+def _needs_refinement(row):
+    """Whether a case disagrees with the seed, does not converge, or stopped at either resolution."""
+    return (row["ok"] is False or row.get("converged") is False or row["coarse"]["status"]
+            or row.get("fine", {}).get("status"))
+
+
+def _refine(rows, runs, resolutions, plan):
+    """Rerun the cases that need it at the resolutions of ``plan`` not run yet; their checks go to row['refine'].
+
+    Returns the levels run, as (level, n, dt)."""
+    todo = [r["name"] for r in rows if _needs_refinement(r)]
+    if not todo:
+        return []
+    levels = []
+    for level, nn, dd in plan:
+        if any(nn == n0 and dd == d0 for _, n0, d0 in resolutions + levels):
+            continue
+        runs.run_level(level, nn, dd, todo)
+        levels.append((level, nn, dd))
+    for r in rows:
+        if r["name"] in todo:
+            r["refine"] = {}
+            for level, nn, dd in levels:
+                rok, rtext = check(r["name"], runs.results[level][r["name"]], runs.presets[r["name"]])
+                r["refine"][level] = dict(n=nn, dt=dd, ok=rok, check=rtext, **runs.metric[level][r["name"]])
+    return levels
+
+
+# --------------------------------------------------------------------------
+# report sections (title, lines) after the table and the per-case checks
+# --------------------------------------------------------------------------
+def _report_sections(rows, runs, resolutions, refine_levels, pair_rows, ar_tol):
+    """The report's extra sections, each where its cases were run."""
+    all_levels = resolutions + refine_levels
+    sections = [("Findings", _findings(rows, resolutions, ar_tol))]
+    if "two-step-late" in runs.presets:
+        sections.append(("Two-step late switch versus UP(2 t_m)", _two_step_lines(runs.results, all_levels)))
+    if "conservation-beta4.6" in runs.presets:
+        sections.append(("Conservation table (seed Table I)", _conservation_lines(runs, all_levels)))
     if pair_rows:
-        body = ["Seed: the spheroid start and the stress-free start give visibly different shapes, TMP and "
-                "stresses. Differences (stress-free vs spheroid) on common times:", "",
-                "| resolution | max over t of \\|AR_sf - AR_sph\\| (at t) | AR at shape times sf / sph | "
-                "max \\|TMP_pole diff\\| |", "|---|---|---|---|"]
-        for (level, nn, dd) in resolutions:
-            if level in pair_rows:
-                d = pair_rows[level]
-                body.append(f"| n={nn}, dt={dd} | {d['max_diff']:.3f} (t={d['t_max']:.2f}) | {d['at']} | {d['tmp']:.3f} |")
-        extra.append(("DC beta = 4.6: stress-free versus spheroid start", body))
-    beta2 = [c for c in BETA2_PULSES if c in cases]
+        sections.append(("DC beta = 4.6: stress-free versus spheroid start", _start_pair_lines(pair_rows, resolutions)))
+    beta2 = [c for c in BETA2_PULSES if c in runs.presets]
     if beta2:
-        body = ["The seed says BP(t_m/2, t_m/2) reaches its final oblate shape sooner than UP(t_m), and that "
-                "bipolar pulses hasten the approach to the metastable oblate shape. Two measures: the time of the "
-                "last crossing to oblate (from then on AR < 1), and the settling time = last time with "
-                "|AR(t) - AR(t_end)| > 0.01.", "",
-                "| case | " + " | ".join(f"n={nn}, dt={dd}: last crossing to oblate | settling time"
-                                         for _, nn, dd in resolutions) + " |",
-                "|---|" + "---|---|" * len(resolutions)]
-        for c in beta2:
-            cells = []
-            for level, nn, dd in resolutions:
-                res = results[level][c]
-                flag = "" if res.status == 0 else " (stopped)"
-                cells.append(f"{_f(last_crossing_time(res), '{:.2f}')}{flag} | {settling_time(res):.2f}{flag}")
-            body.append(f"| {c} | " + " | ".join(cells) + " |")
-        extra.append(("Settling times of the beta = 2 pulses", body))
+        sections.append(("Settling times of the beta = 2 pulses", _settling_lines(runs.results, beta2, resolutions)))
     if "max_ar_diff" in (rows[0] if rows else {}):
-        extra.append((f"Max |AR(t) - AR(t) at n={fine_n}, dt={fine_dt}| over the run", [
+        _, fine_n, fine_dt = resolutions[1]
+        sections.append((f"Max |AR(t) - AR(t) at n={fine_n}, dt={fine_dt}| over the run", [
             "| case | max over t |", "|---|---|",
             *[f"| {r['name']} | {r['max_ar_diff']:.3g} |" for r in rows if "max_ar_diff" in r]]))
+    sections.append(("Largest one-step area and volume jumps", _jump_lines(rows, runs.metric, resolutions)))
+    return sections
 
-    body = ["Largest single-step relative change of area and volume (and the time of that step); pulse switches "
-            "(field off, reversal) are where the drift concentrates.", "",
-            "| case | " + " | ".join(f"n={nn}, dt={dd}: dA/A (t) | dV/V (t)" for _, nn, dd in resolutions) + " |",
+
+def _findings(rows, resolutions, ar_tol):
+    """One line per case that disagrees with the seed, stops, or does not converge (with the evidence)."""
+    body = []
+    for r in rows:
+        evidence = "; ".join(_evidence(r, resolutions))
+        if r["ok"] is False or r["coarse"]["status"]:
+            body.append(f"- **{r['name']}** (seed: {r['expect']}): {_disagreement(r)}. Evidence: {evidence}.")
+        elif r.get("converged") is False:
+            body.append(f"- **{r['name']}** agrees with the seed but the final AR is not converged to "
+                        f"{ar_tol:g}: {evidence} (max |AR diff| over time {r['max_ar_diff']:.3g}).")
+    return body or ["None: every testable seed outcome is reproduced, and converged."]
+
+
+def _evidence(row, resolutions):
+    """A case's checks at every resolution run, and its largest one-step jumps where they exceed 1e-4."""
+    checks = {"coarse": row["check"], "fine": row.get("fine_check")}
+    ev = [f"n={nn}, dt={dd}: {checks[level]}" for level, nn, dd in resolutions]
+    for rr in row.get("refine", {}).values():
+        ev.append(f"n={rr['n']}, dt={rr['dt']}: {rr['check']} (max dA/A {rr['max_dA']:.1e}, "
+                  f"max dV/V {rr['max_dV']:.1e}, final AR {rr['final_ar']:.4f})")
+    for level, nn, dd in resolutions:
+        m_ = row.get(level)
+        if m_ and (m_["step_dA"] > 1e-4 or m_["step_dV"] > 1e-4):
+            ev.append(f"largest one-step jumps at n={nn}, dt={dd}: |dA/A| {m_['step_dA']:.1e} at t = "
+                      f"{m_['t_step_dA']:.4g}, |dV/V| {m_['step_dV']:.1e} at t = {m_['t_step_dV']:.4g}")
+    return ev
+
+
+def _disagreement(row):
+    """Verdict of a case whose coarse run disagrees with the seed or stops, from the checks at all resolutions."""
+    oks = [row["ok"], row.get("fine_ok")] + [rr["ok"] for rr in row.get("refine", {}).values()]
+    if all(o is False for o in oks if o is not None):
+        return "disagrees with the seed at every resolution tried"
+    if oks[-1] is True:
+        return "agrees with the seed once resolved: the default setting (coarse) is not enough for this case"
+    return "depends on the resolution (not converged)"
+
+
+def _two_step_lines(results, levels):
+    lines = ["Seed: the two-step pulse (beta 2 until t = 17, beta 0.7 until t = 21, then off) ends prolate, "
+             "while UP(2 t_m) = UP(21) at beta = 2 ends oblate (POPO). Both runs here, at every resolution:", "",
+             "| run | AR(17) | AR(21) | TMP pole (21) | last crossing to oblate | sequence | final AR |",
+             "|---|---|---|---|---|---|---|"]
+    for level, nn, dd in levels:
+        for c in ("two-step-late", "up-2tm"):
+            if c in results.get(level, {}):
+                res = results[level][c]
+                lines.append(f"| {c}, n={nn}, dt={dd} | {_ar_at(res, 17):.4f} | {_ar_at(res, 21):.4f} | "
+                             f"{float(np.asarray(res.tmp_pole)[_at(res, 21)]):.4f} | "
+                             f"{_f(last_crossing_time(res), '{:.2f}')} | {res.sequence} | "
+                             f"{float(res.aspect_ratio[-1]):.4f} |")
+    return lines
+
+
+def _conservation_lines(runs, levels):
+    lines = ["Percent |A - A0|/A0 and |V - V0|/V0 at t = t_m/10, t_m/2, t_m (beta = 4.6, chi = 0.02, DC, "
+             "stress-free start).", "",
+             "| run | dA % (t_m/10, t_m/2, t_m) | dV % (t_m/10, t_m/2, t_m) | steps |", "|---|---|---|---|",
+             f"| seed N=220, dt=1e-5 | {', '.join(map(str, SEED_CONSERVATION_N220['dA']))} | "
+             f"{', '.join(map(str, SEED_CONSERVATION_N220['dV']))} | 1050000 |"]
+    for level, nn, dd in levels:
+        if "conservation-beta4.6" in runs.results.get(level, {}):
+            res = runs.results[level]["conservation-beta4.6"]
+            d = conservation_rows(res, runs.presets["conservation-beta4.6"])
+            lines.append(f"| jaxves n={nn}, dt={dd} | {', '.join(f'{x:.2g}' for x in d['dA'])} | "
+                         f"{', '.join(f'{x:.2g}' for x in d['dV'])} | {len(res.t) - 1} |")
+    return lines
+
+
+def _start_pair_lines(pair_rows, resolutions):
+    lines = ["Seed: the spheroid start and the stress-free start give visibly different shapes, TMP and "
+             "stresses. Differences (stress-free vs spheroid) on common times:", "",
+             "| resolution | max over t of \\|AR_sf - AR_sph\\| (at t) | AR at shape times sf / sph | "
+             "max \\|TMP_pole diff\\| |", "|---|---|---|---|"]
+    for level, nn, dd in resolutions:
+        if level in pair_rows:
+            d = pair_rows[level]
+            lines.append(f"| n={nn}, dt={dd} | {d['max_diff']:.3f} (t={d['t_max']:.2f}) | {d['at']} | {d['tmp']:.3f} |")
+    return lines
+
+
+def _per_resolution_header(resolutions, columns):
+    """Header of a table with a case column and two columns per resolution (``columns``: uses {nn}, {dd})."""
+    return ["| case | " + " | ".join(columns.format(nn=nn, dd=dd) for _, nn, dd in resolutions) + " |",
             "|---|" + "---|---|" * len(resolutions)]
+
+
+def _settling_lines(results, beta2, resolutions):
+    lines = ["The seed says BP(t_m/2, t_m/2) reaches its final oblate shape sooner than UP(t_m), and that "
+             "bipolar pulses hasten the approach to the metastable oblate shape. Two measures: the time of the "
+             "last crossing to oblate (from then on AR < 1), and the settling time = last time with "
+             "|AR(t) - AR(t_end)| > 0.01.", "",
+             *_per_resolution_header(resolutions, "n={nn}, dt={dd}: last crossing to oblate | settling time")]
+    for c in beta2:
+        cells = []
+        for level, _, _ in resolutions:
+            res = results[level][c]
+            flag = "" if res.status == 0 else " (stopped)"
+            cells.append(f"{_f(last_crossing_time(res), '{:.2f}')}{flag} | {settling_time(res):.2f}{flag}")
+        lines.append(f"| {c} | " + " | ".join(cells) + " |")
+    return lines
+
+
+def _jump_lines(rows, metric, resolutions):
+    lines = ["Largest single-step relative change of area and volume (and the time of that step); pulse switches "
+             "(field off, reversal) are where the drift concentrates.", "",
+             *_per_resolution_header(resolutions, "n={nn}, dt={dd}: dA/A (t) | dV/V (t)")]
     for r in rows:
         cells = []
         for level, _, _ in resolutions:
             m_ = metric[level][r["name"]]
             cells.append(f"{m_['step_dA']:.1e} ({m_['t_step_dA']:.4g}) | {m_['step_dV']:.1e} ({m_['t_step_dV']:.4g})")
-        body.append(f"| {r['name']} | " + " | ".join(cells) + " |")
-    extra.append(("Largest one-step area and volume jumps", body))
-
-    files = {}
-    if make_figures:
-        files = figures(out, results["coarse"], ps, results["fine"] or None,
-                        resolution=f"n={n}, dt={dt}")
-    write_report(out, rows, settings, files, extra)
-    with open(os.path.join(out, "summary.json"), "w") as fh:
-        json.dump(dict(settings=settings, rows=rows), fh, indent=1, default=float)
-    log(f"wrote {os.path.join(out, 'report.md')}")
-    return rows
+        lines.append(f"| {r['name']} | " + " | ".join(cells) + " |")
+    return lines
 
 
 def settling_time(result, tol=0.01):
@@ -567,16 +620,12 @@ def start_difference(a, b, preset):
 
 def main(argv=None):
     blas = limit_blas_threads() + "; " + limit_xla_threads()
-    import jax
-
     jax.config.update("jax_enable_x64", True)
     enable_compilation_cache()
-    from . import presets
-
     ap = argparse.ArgumentParser(prog="python -m jaxves.validate", description=__doc__.split("\n\n")[0])
     ap.add_argument("--n", type=int, default=32)
     ap.add_argument("--dt", type=float, default=0.05)
-    ap.add_argument("--scheme", default="sbdf2", choices=("sbdf1", "sbdf2"))
+    ap.add_argument("--scheme", default="sbdf2", choices=SCHEMES)
     ap.add_argument("--fine-n", type=int, default=64, help="0 skips the fine reruns")
     ap.add_argument("--fine-dt", type=float, default=0.025)
     ap.add_argument("--out", default=DEFAULT_OUT)

@@ -35,7 +35,8 @@ import numpy as np
 from ._checks import check_float_array, is_concrete
 from .pulses import Pulse, segment_starts
 
-__all__ = ["Sine", "Decay", "Sampled", "Constant", "Drive", "Sum", "Product", "as_drive", "to_spec", "from_spec"]
+__all__ = ["Sine", "Decay", "Sampled", "Constant", "Drive", "Sum", "Product", "as_drive", "to_spec", "from_spec",
+           "split_carrier"]
 
 
 class _Algebra:
@@ -292,6 +293,30 @@ def as_drive(x):
     if isinstance(x, (Sine, Decay, Sampled, Constant, _PulseFactor, Drive)):
         return x
     raise TypeError(f"cannot combine {type(x).__name__} with a field waveform")
+
+
+def split_carrier(drive):
+    """(envelope drive, frequency) of an AC drive e(t) = envelope(t) sin(2 pi f t + phase): a product
+    of exactly one Sine and other factors (pulses, decays, samples, constants), as ``pulses.ac``
+    builds; ValueError for any other drive (a sum, two sines, no sine)."""
+    def factors(part):
+        if isinstance(part, Product):
+            return factors(part.a) + factors(part.b)
+        if isinstance(part, Sum):
+            raise ValueError("the averaged field model needs an AC drive envelope(t) * sin(2 pi f t), "
+                             f"not a sum ({drive.describe()})")
+        return [part]
+
+    parts = factors(drive) if isinstance(drive, Drive) else [drive]
+    sines = [p for p in parts if isinstance(p, Sine)]
+    if len(sines) != 1:
+        raise ValueError("the averaged field model needs exactly one AC factor (pulses.ac or an envelope times "
+                         f"waveforms.Sine); got {getattr(drive, 'describe', lambda: repr(drive))()}")
+    others = [p for p in parts if p is not sines[0]] + [Constant(1.0)]
+    envelope = others[0]
+    for p in others[1:]:
+        envelope = Product(envelope, p)
+    return envelope, sines[0].frequency
 
 
 def _step_value(part, t0, t1):

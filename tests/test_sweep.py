@@ -74,13 +74,15 @@ def test_members_and_schedule():
     np.testing.assert_array_equal(params["beta"], [1.0, 1e4, 1.0, 1e4])
     pulse = pulses.bipolar(0.3, 0.45)
     for numerics in (jaxves.Numerics(n=16, dt=0.1, switch_start=0.0), NUMERICS):
-        dts, levels, real = sweep.member_schedule(pulse, T_END, numerics, 150)
+        dts, levels, restarts, real = sweep.member_schedule(pulse, T_END, numerics, 150)
         ramp = numerics.ramp()
         _, dts_ref, levels_ref = pulse.step_times(T_END, pulse.steps(T_END, 0.1, ramp), ramp)
         assert real == len(dts_ref) == (3 + 5 + 13 if not ramp else len(dts_ref))
         np.testing.assert_array_equal(dts[:real], np.asarray(dts_ref))
         np.testing.assert_array_equal(levels[:real], np.asarray(levels_ref))
         assert np.all(dts[real:] == 0) and abs(dts.sum() - T_END) < 1e-12
+        np.testing.assert_array_equal(restarts[:real], pulse.restarts(pulse.steps(T_END, 0.1, ramp)))
+        assert restarts.sum() == 3 and not restarts[real:].any()  # one restart per segment
     with pytest.raises(ValueError, match="padded length"):
         sweep.member_schedule(pulse, T_END, NUMERICS, 10)
     with pytest.raises(ValueError):

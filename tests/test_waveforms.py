@@ -116,3 +116,26 @@ def test_drive_runs_through_simulate_and_round_trips_through_the_data_file(tmp_p
     t = np.linspace(0, 3, 31)
     np.testing.assert_allclose(info["pulse"].amplitude(t), pulse.amplitude(t), atol=0)
     np.testing.assert_allclose(loaded.aspect_ratio, res.aspect_ratio, atol=0)
+
+
+def test_config_files_take_waveforms_in_laboratory_units(tmp_path):
+    from jaxves import cli
+
+    spec = cli.load_config("docs/configs/ac-lab.toml")
+    t_c = spec.dimensional.t_c
+    np.testing.assert_allclose(spec.pulse.amplitude(0.25 / (20 * t_c)), 1.0, atol=1e-12)  # a quarter period of 20 Hz
+    assert spec.pulse.n_segments == 2 and spec.pulse.marks()[0][0] == pytest.approx(0.2 / t_c)
+    base = {"physics": {"beta": 1.0}, "run": {"t_end": 5.0}}
+    exp = cli.spec_from_config(dict(base, pulse={"kind": "exponential", "tau": "t_m", "amplitude": 2.0}))
+    np.testing.assert_allclose(exp.pulse.amplitude(10.5), 2.0 * np.exp(-1.0), atol=1e-12)
+    trace = tmp_path / "scope.csv"
+    trace.write_text("t,e\n0,0\n1,1\n2,0.5\n3,0\n")
+    spec = cli.spec_from_config(dict(base, pulse={"kind": "waveform", "file": str(trace)}))
+    np.testing.assert_allclose(spec.pulse.amplitude(np.array([1.0, 2.0])), [1.0, 0.5], atol=1e-14)
+    trace.write_text("t,e\n0,0\n1,1\n1,0.5\n")
+    with pytest.raises(cli.ConfigError, match="strictly increasing"):
+        cli.spec_from_config(dict(base, pulse={"kind": "waveform", "file": str(trace)}))
+    with pytest.raises(cli.ConfigError, match="frequency_hz needs a \\[dimensional\\]"):
+        cli.spec_from_config(dict(base, pulse={"kind": "ac", "frequency_hz": 100.0}))
+    with pytest.raises(cli.ConfigError, match="frequency"):
+        cli.spec_from_config(dict(base, pulse={"kind": "ac", "frequency": -1.0}))

@@ -1,0 +1,85 @@
+"""The period-averaged field model: the phasor charging against Schwan's AC law and against the
+time-resolved charging, the averaged traction against the period average of the instantaneous one,
+and averaged against resolved runs at high frequency."""
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import jaxves
+from jaxves import electric, geometry, pulses, quadrature
+
+
+def _operator(shape, sigma_r):
+    physics = jaxves.Physics(sigma_r=sigma_r, eps_r=0.8)
+    return physics, electric.operator(shape, physics, quadrature.rule(shape.n))
+
+
+@pytest.mark.parametrize("sigma_r", [0.1, 1.0, 10.0])
+def test_phasor_on_a_sphere_is_schwans_ac_law(sigma_r):
+    """Phi = 1.5 cos(theta) / (1 + i omega t_m), t_m = 1/2 + 1/sigma_r (Schwan)."""
+    sphere = geometry.sphere(16)
+    _, op = _operator(sphere, sigma_r)
+    t_m, omega = 0.5 + 1.0 / sigma_r, 2 * np.pi * 0.3
+    phasor, _, _ = op.periodic_charge(1.0, omega, 0.0)
+    np.testing.assert_allclose(phasor, 1.5 * np.asarray(sphere.z) / (1 + 1j * omega * t_m), atol=1e-11)
+
+
+def test_phasor_and_averaged_traction_on_a_spheroid_match_the_time_resolved_field():
+    """On a fixed prolate spheroid: Crank-Nicolson charging under e = cos(omega t) reaches
+    Re(Phi exp(i omega t)) once the transient has decayed, and the period average of the
+    instantaneous traction of that steady-periodic field is the averaged traction."""
+    shape = geometry.spheroid(1.6, 16)
+    physics, op = _operator(shape, 1.0)
+    omega = 2 * np.pi * 0.25
+    phasor, phi_in, flux = op.periodic_charge(1.0, omega, 0.0)
+    dq, q0 = op.flux_response()
+    steps_per_period, periods = 400, 8  # t_m ~ 1.5 on this shape: exp(-32 / 1.5) ~ 5e-10
+    dt = 2 * np.pi / omega / steps_per_period
+    eye = jnp.eye(17)
+    lhs, rhs = eye + 0.5 * dt * dq, eye - 0.5 * dt * dq
+    phi = jnp.zeros(17)
+    for k in range(steps_per_period * periods):  # d phi/dt = -(dq phi + e q0)
+        e_mid = np.cos(omega * (k + 0.5) * dt)
+        phi = jnp.linalg.solve(lhs, rhs @ phi - dt * e_mid * q0)
+    steady = np.real(np.asarray(phasor))  # at t = whole periods, exp(i omega t) = 1
+    # Crank-Nicolson with the midpoint forcing: error ~ (omega dt)^2 / 12 ~ 2e-5 relative
+    assert np.max(np.abs(np.asarray(phi) - steady)) < 1e-4 * np.max(np.abs(steady))
+
+    geo = geometry.geometry(shape)
+    samples = []
+    for k in range(64):
+        c = np.exp(1j * omega * 2 * np.pi / omega * k / 64)
+        state = electric.fields(shape, jnp.real(phasor * c), float(np.real(c)), physics, op, geo,
+                                solution=(jnp.real(phi_in * c), jnp.real(flux * c)))
+        samples.append(np.stack([state.tau_n, state.tau_t]))
+    averaged = np.stack(electric.averaged_tractions(phasor, (phi_in, flux), physics, geo))
+    np.testing.assert_allclose(np.mean(samples, axis=0), averaged, atol=1e-13)
+    assert np.max(np.abs(averaged)) > 1e-2
+
+
+def test_averaged_model_agrees_with_resolved_runs_at_high_frequency():
+    """AR(t) of an AC field through both models: the difference falls with the frequency (the
+    start-up transient of the charging and the 2 omega stress that the averaged model drops) down
+    to the time-step error of the averaged run (dt = 0.05: ~2e-4 in AR), measured 9e-3 at f = 1,
+    1e-3 at f = 2, 2e-4 at f = 4 and 8 (sigma_r = 0.1, beta = 2, n = 16, t = 6)."""
+    shape = jaxves.initial_shape(0.9, 16)
+    physics = jaxves.Physics(beta=2.0, sigma_r=0.1)
+    ts = np.linspace(0, 6, 13)
+    diffs = []
+    for f in (1.0, 4.0):
+        runs = [jaxves.solve(shape, physics, pulses.ac(f), 6.0, jaxves.Numerics(n=16, dt=0.05, field_model=m),
+                             jaxves.SaveAt(ts=ts)) for m in ("averaged", "resolved")]
+        assert all(int(r.status) == 0 for r in runs)
+        diffs.append(float(np.max(np.abs(runs[0].ys["aspect_ratio"] - runs[1].ys["aspect_ratio"]))))
+    assert diffs[1] < 5e-4 < diffs[0] and diffs[1] < diffs[0] / 10, diffs
+
+
+def test_averaged_model_needs_one_ac_factor():
+    shape = jaxves.initial_shape(0.9, 16)
+    numerics = jaxves.Numerics(n=16, dt=0.1, field_model="averaged")
+    with pytest.raises(ValueError, match="AC factor"):
+        jaxves.solve(shape, jaxves.Physics(), pulses.unipolar(1.0), 1.0, numerics)
+    with pytest.raises(ValueError, match="not a sum"):
+        jaxves.solve(shape, jaxves.Physics(), pulses.ac(1.0) + pulses.dc(), 1.0, numerics)
+    with pytest.raises(ValueError, match="field_model"):
+        jaxves.Numerics(field_model="rms")
