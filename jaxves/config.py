@@ -42,7 +42,7 @@ RANGES = {
     "max_volume_drift": (0.0, 1.0, True, False),
     "switch_start": (0.0, 1.0, False, False),
     "switch_window": (0.0, 1e3, False, False),
-    "steps_per_scale": (4, 1e5, False, False),
+    "steps_per_scale": (4, math.inf, False, False),
 }
 #: fields with a fixed set of values
 CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS}

@@ -158,7 +158,7 @@ def test_viscosity_ratio_follows_the_physics_through_every_entry_point(start16, 
     exp = design.experiment(phys, pulse, T_END, NUM, shape=start16)
     np.testing.assert_allclose(design.final_aspect_ratio(exp.run(phys, pulse)), ref, atol=1e-12)
 
-    ds = sweep.run_sweep(phys, lambda p: pulses.unipolar(1.0), {"beta": [2.0]}, T_END, NUM,
+    ds = sweep.run_sweep(phys, lambda: pulses.unipolar(1.0), {"beta": [2.0]}, T_END, NUM,
                          str(tmp_path / "lam2.nc"), shape=start16)
     np.testing.assert_allclose(float(ds["final_aspect_ratio"].values.ravel()[0]), ref, atol=1e-10)
 
