@@ -12,3 +12,6 @@ from .diagnostics import Result
 from .driver import SimulationError, simulate
 from .shapes import initial_shape, stress_free_shape
 from .solver import SaveAt, Solution, plan_steps, solve
+
+__all__ = ["Numerics", "Physics", "Shape", "sphere", "spheroid", "pulses", "Result", "SimulationError", "simulate",
+           "initial_shape", "stress_free_shape", "SaveAt", "Solution", "plan_steps", "solve"]

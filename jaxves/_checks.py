@@ -53,3 +53,28 @@ def check_range(name: str, value, low=-math.inf, high=math.inf, low_open=False, 
     if not in_range(value, low, high, low_open, high_open):
         raise ValueError(f"{name} = {value} is outside the valid range "
                          f"{format_interval(low, high, low_open, high_open)}")
+
+
+def concrete_np(x):
+    """numpy copy of x, or None if x is (or contains) a tracer."""
+    if not is_concrete(x):
+        return None
+    try:
+        return np.asarray(x, dtype=float)
+    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
+        return None
+
+
+def need_concrete(method: str, **values) -> dict:
+    """{name: numpy value}; TypeError naming ``method`` and the first traced value."""
+    out = {}
+    for name, val in values.items():
+        v = concrete_np(val)
+        if v is None:
+            raise TypeError(
+                f"{method} needs concrete (non-traced) values but {name} is traced "
+                "(inside jit/vmap/grad). Call it outside the transformed function and pass "
+                "the result in as a static argument."
+            )
+        out[name] = v
+    return out

@@ -151,7 +151,7 @@ class Stepper(eqx.Module):
     def __call__(self, state: State, dt, level, restart=False):
         """One step of length dt at field amplitude ``level`` (at the step end); ``restart``: take an
         SBDF1 step (the plan sets it on the first step of every pulse segment, where the field jumps)."""
-        physics, numerics, rule = self.physics, self.numerics, self.rule
+        numerics, rule = self.numerics, self.rule
         n1 = state.r.shape[-1]
         omega = dt / state.dt_prev if numerics.scheme == "sbdf2" else jnp.asarray(0.0)
         # restart with SBDF1 where the field jumps: BDF2 across a kink in X(t) is only first order

@@ -15,29 +15,9 @@ With ``rise_time > 0`` every switch in ``switch_times`` becomes a linear ramp
 of duration ``rise_time`` *starting* at the switch time (the field is taken to
 be at ``levels[0]`` already at t = 0: the initial turn-on is instantaneous).
 
-Time integration without events
--------------------------------
-``segments(t_end)`` clips the k + 1 segments to ``[0, t_end]``;
-``steps(t_end, dt)`` (concrete values only) picks a static number of steps per
-segment; ``step_times(t_end, n_steps)`` then returns start times, step sizes
-``dt_i = len_i / n_i`` and levels per step.  Every returned quantity is a
-smooth function of the switch times (away from clipping at 0 / t_end), so
-``jax.grad`` with respect to pulse widths works through a fixed-step
-``lax.scan`` with no event handling.  For ``jax.vmap`` over widths, compute
-``n_steps`` once (e.g. from the longest pulse) and keep it fixed; segments
-that shrink to zero length then give steps with ``dt = 0``.
-
-Graded steps after a switch: ``ramp`` (static tuple of relative sizes < 1,
-e.g. ``Numerics.ramp()``) makes every segment begin with steps of
-``ramp[0] * dt, ramp[1] * dt, ...`` (scaled up slightly so that they fill a
-whole number of equal steps) before its equal steps; the equal steps keep
-their size len_i / ceil(len_i / dt) and their grid, so frames land on the
-same times with and without the ramp.  A segment shorter than the ramp gets
-graded steps only: the shortest prefix of the ramp that covers it, so that
-the step sizes keep growing by the ramp's ratio and stay below dt.  This resolves the fast transients
-after a switch (after a field reversal of a charged membrane the tension is
-strongly negative for about one time unit) for a few extra steps, and stays
-smooth in the switch times.
+Steps: ``steps``, ``step_times`` and ``restarts`` lay a static grid of steps on the
+segments (``jaxves.stepping``: graded steps after every switch, then equal steps,
+smooth in the switch times, no event handling).
 
 Switch times and levels are array leaves (differentiable); ``rise_time`` and
 ``kind`` (used by :meth:`Pulse.describe`) are static.
@@ -52,7 +32,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._checks import check_float_array, is_concrete
+from . import stepping
+from ._checks import check_float_array, concrete_np, is_concrete, need_concrete
 
 __all__ = [
     "Pulse",
@@ -72,19 +53,9 @@ KINDS = ("dc", "unipolar", "bipolar", "two_step", "schedule")
 # ----------------------------------------------------------------------------
 # helpers
 # ----------------------------------------------------------------------------
-def _concrete_np(x):
-    """numpy copy of x, or None if x is (or contains) a tracer."""
-    if not is_concrete(x):
-        return None
-    try:
-        return np.asarray(x, dtype=float)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
 def _check_width(func: str, name: str, value) -> None:
     """ValueError unless value is a finite number >= 0 (skipped for tracers)."""
-    v = _concrete_np(value)
+    v = concrete_np(value)
     if v is None:
         return
     if v.shape != ():
@@ -102,77 +73,11 @@ def _as_scalar(x, name):
     return x
 
 
-def _check_ramp(ramp) -> np.ndarray:
-    """The ramp as a numpy array; entries must be in (0, 1]."""
-    r = np.asarray(ramp, dtype=np.float64).reshape(-1)
-    if r.size and not (np.all(np.isfinite(r)) and np.all(r > 0) and np.all(r <= 1)):
-        raise ValueError(f"ramp: relative step sizes must be in (0, 1], got {r.tolist()}")
-    return r
-
-
-def _ramp_slots(ramp: np.ndarray) -> int:
-    """Whole equal steps that a ramp fills: its sizes are scaled up (by < 1 + 1/slots)
-    to sum to this integer, so the equal steps after it lie on the segment's
-    uniform grid len_i / ceil(len_i / dt) (frames and switch times stay on it)."""
-    return int(math.ceil(float(np.sum(ramp)) - 1e-9)) if ramp.size else 0
-
-
-def _segment_steps(ramp: np.ndarray, units: float) -> int:
-    """Steps of a segment ``units`` = length / dt long.
-
-    Long enough for the ramp (ceil(units) > slots): the ramp, then the equal
-    steps it does not fill. Shorter: graded steps only, the shortest prefix of
-    the ramp that covers the segment (scaled down to fit it), so that the
-    step sizes still grow by the ramp's ratio and stay below dt.
-    """
-    uniform = max(1, int(math.ceil(units - 1e-9)))
-    slots = _ramp_slots(ramp)
-    if uniform > slots:
-        return uniform + ramp.size - slots
-    covered = np.cumsum(ramp)
-    return min(int(np.searchsorted(covered, units * (1.0 - 1e-12))) + 1, ramp.size)
-
-
-def _segment_weights(ramp: np.ndarray, n: int) -> np.ndarray:
-    """Relative sizes (summing to 1) of the n steps of a segment (inverse of ``_segment_steps``):
-    n <= len(ramp): the first n ramp entries; otherwise the ramp scaled to fill its
-    slots, then equal steps."""
-    if not ramp.size:
-        w = np.ones(n)
-    elif n <= ramp.size:
-        w = ramp[:n]
-    else:
-        w = np.concatenate([ramp * (_ramp_slots(ramp) / ramp.sum()), np.ones(n - ramp.size)])
-    return w / w.sum()
-
-
-def segment_starts(n_steps) -> np.ndarray:
-    """True on the first step of every non-empty segment of a plan with n_steps[i] steps in segment i."""
-    flags = np.zeros(int(sum(n_steps)), dtype=bool)
-    starts = np.cumsum((0,) + tuple(int(n) for n in n_steps))[:-1]
-    flags[starts[np.asarray(n_steps) > 0]] = True
-    return flags
-
-
 def _fmt(x) -> str:
-    v = _concrete_np(x)
+    v = concrete_np(x)
     if v is None:
         return "?"
     return f"{float(v):.6g}"
-
-
-def _need_concrete(method: str, **values):
-    out = {}
-    for name, val in values.items():
-        v = _concrete_np(val)
-        if v is None:
-            raise TypeError(
-                f"Pulse.{method} needs concrete (non-traced) values but {name} is traced "
-                "(inside jit/vmap/grad). Call it outside the transformed function and pass "
-                "the result in as a static argument."
-            )
-        out[name] = v
-    return out
 
 
 # ----------------------------------------------------------------------------
@@ -214,7 +119,7 @@ class Pulse(eqx.Module):
             raise ValueError(f"Pulse: rise_time must be a finite number in [0, inf), got {rise_time!r}")
         if kind not in KINDS:
             raise ValueError(f"Pulse: kind must be one of {KINDS}, got {kind!r}")
-        sn = _concrete_np(s)
+        sn = concrete_np(s)
         if sn is not None and sn.size:
             if not np.all(np.isfinite(sn)):
                 raise ValueError(f"Pulse: switch_times must be finite, got {sn.tolist()}")
@@ -222,7 +127,7 @@ class Pulse(eqx.Module):
                 raise ValueError(f"Pulse: switch_times must be in [0, inf), got {sn.tolist()}")
             if np.any(np.diff(sn) < 0):
                 raise ValueError(f"Pulse: switch_times must be non-decreasing, got {sn.tolist()}")
-        ln = _concrete_np(lv)
+        ln = concrete_np(lv)
         if ln is not None and not np.all(np.isfinite(ln)):
             raise ValueError(f"Pulse: levels must be finite, got {ln.tolist()}")
         self.switch_times = s
@@ -266,96 +171,26 @@ class Pulse(eqx.Module):
 
     __call__ = amplitude
 
-    # -- segments / steps -------------------------------------------------------
+    # -- the step grid (jaxves.stepping) -------------------------------------
     def segments(self, t_end):
-        """(starts, ends, levels), each of static length k + 1.
-
-        Segment i spans [starts[i], ends[i]], the clip of
-        [switch_{i-1}, switch_i] (with switch_{-1} = 0, switch_k = t_end) to
-        [0, t_end]; a segment past t_end has zero length.  Differentiable in
-        the switch times and t_end (smooth away from clipping)."""
-        t_end = jnp.asarray(t_end, dtype=self.levels.dtype)
-        tn = _concrete_np(t_end)
-        if tn is not None and (not np.isfinite(tn) or tn < 0):
-            raise ValueError(f"segments: t_end must be a finite number in [0, inf), got {float(tn)!r}")
-        starts, ends = _segments_impl(self.switch_times, t_end)
-        return starts, ends, self.levels
+        """(starts, ends, levels) of the k + 1 segments clipped to [0, t_end] (``stepping.segments``)."""
+        return (*stepping.segments(self.switch_times, t_end), self.levels)
 
     def steps(self, t_end, dt, ramp: tuple = ()) -> tuple:
-        """Static step counts per segment for a target step size dt.
-
-        Without ramp: n_i = max(1, ceil(len_i / dt - 1e-9)) for segments of
-        positive length, 0 for zero-length ones.  With a ramp (relative sizes
-        of the first steps, see the module docstring): the ramp plus the
-        equal steps it does not fill, or for a segment shorter than the ramp
-        the shortest covering prefix of the ramp.  Needs concrete values
-        (raises TypeError when traced)."""
-        v = _need_concrete("steps", switch_times=self.switch_times, t_end=t_end, dt=dt)
-        t_end, dt = float(v["t_end"]), float(v["dt"])
-        if not math.isfinite(dt) or dt <= 0:
-            raise ValueError(f"steps: dt must be a finite number in (0, inf), got {dt!r}")
-        if not math.isfinite(t_end) or t_end < 0:
-            raise ValueError(f"steps: t_end must be a finite number in [0, inf), got {t_end!r}")
-        ramp = _check_ramp(ramp)
-        inner = np.clip(v["switch_times"], 0.0, t_end)
-        starts = np.concatenate([[0.0], inner])
-        ends = np.concatenate([inner, [t_end]])
-        out = []
-        for length in ends - starts:
-            if length <= 0:
-                out.append(0)
-                continue
-            out.append(_segment_steps(ramp, length / dt))
-        return tuple(out)
+        """Static step counts per segment for a target step size dt (``stepping.segment_steps``)."""
+        return stepping.segment_steps(self.switch_times, t_end, dt, ramp)
 
     def restarts(self, n_steps) -> np.ndarray:
-        """Static bool array (sum(n_steps),): True on the first step of every segment, where the
-        field jumps and the time stepper restarts its multistep history (``segment_starts``)."""
-        return segment_starts(n_steps)
+        """True on the first step of every segment, where the field jumps and the time stepper
+        restarts its multistep history (``stepping.segment_starts``)."""
+        return stepping.segment_starts(n_steps)
 
     def step_times(self, t_end, n_steps, ramp: tuple = ()):
-        """(t_start, dt, level) per step, arrays of total length sum(n_steps).
-
-        Segment i is split into its n_i steps in fixed proportions (equal
-        steps, or the graded steps followed by equal steps: the module docstring), so
-        all three arrays are smooth functions of the switch times.  With
-        rise_time == 0 the level of a step is the segment's level; with
-        rise_time > 0 it is the amplitude at the step's end time
-        (t_start + dt), which lags the ramp by at most one step: use
-        dt << rise_time to resolve the ramp.
-        """
-        n_steps = tuple(int(n) for n in n_steps)
-        if len(n_steps) != self.n_segments:
-            raise ValueError(
-                f"step_times: n_steps must have one entry per segment ({self.n_segments}), "
-                f"got {len(n_steps)}"
-            )
-        if any(n < 0 for n in n_steps) or sum(n_steps) == 0:
-            raise ValueError(f"step_times: n_steps must be >= 0 with a positive sum, got {n_steps}")
-        ramp = _check_ramp(ramp)
-        starts, ends, levels = self.segments(t_end)
-        lengths = ends - starts
-        ln = _concrete_np(lengths)
-        if ln is not None:
-            bad = [i for i, (n, L) in enumerate(zip(n_steps, ln)) if n == 0 and L > 0]
-            if bad:
-                raise ValueError(
-                    f"step_times: segments {bad} have positive length {ln[bad].tolist()} but 0 steps; "
-                    "use Pulse.steps(t_end, dt) or give every such segment >= 1 step"
-                )
-        # static bookkeeping in numpy: step i of a segment starts at frac_i of its
-        # length and has a share share_i of it; gathers in jnp
-        seg, frac, share = [], [], []
-        for i, n in enumerate(n_steps):
-            if not n:
-                continue
-            w = _segment_weights(ramp, n)
-            seg.append(np.full(n, i))
-            frac.append(np.concatenate([[0.0], np.cumsum(w)[:-1]]))
-            share.append(w)
-        seg, frac, share = (np.concatenate(x) for x in (seg, frac, share))
-        return _step_times_impl(self.switch_times, starts, lengths, levels, seg, frac, share,
-                                self.rise_time)
+        """(t_start, dt, level) per step (``stepping.step_grid``). With rise_time == 0 the level of
+        a step is its segment's level; with rise_time > 0 the amplitude at the step end, which lags
+        the ramp by at most one step: use dt << rise_time to resolve the ramp."""
+        t0, dt, seg = stepping.step_grid(self.switch_times, t_end, n_steps, ramp)
+        return t0, dt, (self.amplitude(t0 + dt) if self.rise_time > 0 else self.levels[seg])
 
     # -- plotting / diagnostics helpers ----------------------------------------
     def end_of_field(self, t_end=None):
@@ -381,14 +216,14 @@ class Pulse(eqx.Module):
         if t_end is not None:
             end = jnp.where(end > t_end, jnp.inf, end)
         end = jnp.where(m < 0, 0.0, end)
-        e = _concrete_np(end)
+        e = concrete_np(end)
         return float(e) if e is not None else end
 
     def marks(self, t_end=None) -> list:
         """[(time, label), ...] at the switches (for plots), labels
         'reversal', 'pulse end', 'field reduced', 'field increased',
         'field on'.  Switches after t_end (if given) are left out."""
-        v = _need_concrete("marks", switch_times=self.switch_times, levels=self.levels)
+        v = need_concrete("Pulse.marks", switch_times=self.switch_times, levels=self.levels)
         s, lv = v["switch_times"], v["levels"]
         out = []
         for j, tj in enumerate(s):
@@ -415,7 +250,7 @@ class Pulse(eqx.Module):
         'two-step(17,4,ratio=0.35)', 'schedule(0:1,5:-1,10:0)'."""
         s, lv = self.switch_times, self.levels
         if self.kind == "dc":
-            level = _concrete_np(lv[0])
+            level = concrete_np(lv[0])
             base = "DC" if level is None or float(level) == 1.0 else f"DC({_fmt(level)})"
         elif self.kind == "unipolar":
             base = f"UP({_fmt(s[0])})"
@@ -450,26 +285,6 @@ def _amplitude_impl(s, lv, t, rise_time):
     jumps = lv[1:] - lv[:-1]
     pending = jnp.arange(s.shape[0]) >= done[..., None]
     return lv[done] + jnp.sum(jnp.where(pending, jumps * w, 0.0), axis=-1)
-
-
-@functools.partial(jax.jit, static_argnames=("rise_time",))
-def _step_times_impl(s, starts, lengths, levels, seg, frac, share, rise_time):
-    L = lengths[seg]
-    t0 = starts[seg] + L * frac
-    dt = L * share
-    if rise_time > 0.0:
-        lv = _amplitude_impl(s, levels, t0 + dt, rise_time)
-    else:
-        lv = levels[seg]
-    return t0, dt, lv
-
-
-@jax.jit
-def _segments_impl(s, t_end):
-    inner = jnp.clip(s, 0.0, t_end)
-    starts = jnp.concatenate([jnp.zeros((1,), t_end.dtype), inner])
-    ends = jnp.concatenate([inner, t_end[None]])
-    return starts, ends
 
 
 # ----------------------------------------------------------------------------
@@ -533,7 +348,7 @@ def schedule(times, amplitudes, rise_time: float = 0.0) -> Pulse:
             f"schedule: len(times) must be len(amplitudes) ({na}, last level holds forever) "
             f"or len(amplitudes) + 1 ({na + 1}, field off after the last time); got {nt}"
         )
-    tn = _concrete_np(t)
+    tn = concrete_np(t)
     if tn is not None:
         if not np.all(np.isfinite(tn)):
             raise ValueError(f"schedule: times must be finite, got {tn.tolist()}")
@@ -541,7 +356,7 @@ def schedule(times, amplitudes, rise_time: float = 0.0) -> Pulse:
             raise ValueError(f"schedule: times[0] must be 0, got {float(tn[0])!r}")
         if np.any(np.diff(tn) <= 0):
             raise ValueError(f"schedule: times must be strictly increasing, got {tn.tolist()}")
-    an = _concrete_np(amp)
+    an = concrete_np(amp)
     if an is not None and not np.all(np.isfinite(an)):
         raise ValueError(f"schedule: amplitudes must be finite, got {an.tolist()}")
     if nt == na + 1:

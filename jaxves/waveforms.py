@@ -33,7 +33,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import check_float_array, is_concrete
-from .pulses import Pulse, segment_starts
+from . import stepping
+from .pulses import Pulse
 
 __all__ = ["Sine", "Decay", "Sampled", "Constant", "Drive", "Sum", "Product", "as_drive", "to_spec", "from_spec",
            "split_carrier"]
@@ -204,23 +205,20 @@ class Drive(eqx.Module, _Algebra):
 
     __call__ = amplitude
 
-    def _grid(self) -> Pulse:
-        return Pulse(self.switch_times, jnp.zeros(self.n_segments))
-
     def steps(self, t_end, dt, ramp: tuple = ()) -> tuple:
-        """Static steps per segment (``Pulse.steps`` of the merged switch times)."""
-        return self._grid().steps(t_end, dt, ramp)
+        """Static steps per segment of the merged switch times (``stepping.segment_steps``)."""
+        return stepping.segment_steps(self.switch_times, t_end, dt, ramp)
 
     def restarts(self, n_steps) -> np.ndarray:
-        return segment_starts(n_steps)
+        return stepping.segment_starts(n_steps)
 
     def step_values(self, t0, t1):
         """e at the step ends t1, with every pulse factor at its level on the step (t0, t1)."""
         return self.combine(_step_value(self.a, t0, t1), _step_value(self.b, t0, t1))
 
     def step_times(self, t_end, n_steps, ramp: tuple = ()):
-        """(t_start, dt, level) per step (``Pulse.step_times`` of the merged switch times)."""
-        t0, dt, _ = self._grid().step_times(t_end, n_steps, ramp)
+        """(t_start, dt, level) per step on the merged switch times (``stepping.step_grid``)."""
+        t0, dt, _ = stepping.step_grid(self.switch_times, t_end, n_steps, ramp)
         return t0, dt, self.step_values(t0, t0 + dt)
 
     def marks(self, t_end=None) -> list:
