@@ -58,20 +58,22 @@ def test_phasor_and_averaged_traction_on_a_spheroid_match_the_time_resolved_fiel
 
 
 def test_averaged_model_agrees_with_resolved_runs_at_high_frequency():
-    """AR(t) of an AC field through both models: the difference falls with the frequency (the
-    start-up transient of the charging and the 2 omega stress that the averaged model drops) down
-    to the time-step error of the averaged run (dt = 0.05: ~2e-4 in AR), measured 9e-3 at f = 1,
-    1e-3 at f = 2, 2e-4 at f = 4 and 8 (sigma_r = 0.1, beta = 2, n = 16, t = 6)."""
+    """AR(t) of an AC field through both models (sigma_r = 0.1, beta = 2, n = 16, to t = 6): the
+    largest difference comes from the start-up transient of the charging (the averaged model starts
+    steady-periodic), peaks near t = 1.8 and falls like 1/f: measured 3.2e-2, 1.5e-2, 6.7e-3,
+    3.2e-3 at f = 1, 2, 4, 8 / t_c; once it has decayed the shapes agree to 2e-4 (the time-step
+    error of the averaged run at dt = 0.05)."""
     shape = jaxves.initial_shape(0.9, 16)
     physics = jaxves.Physics(beta=2.0, sigma_r=0.1)
-    ts = np.linspace(0, 6, 13)
+    ts = np.linspace(0, 6, 61)
     diffs = []
-    for f in (1.0, 4.0):
+    for f in (2.0, 8.0):
         runs = [jaxves.solve(shape, physics, pulses.ac(f), 6.0, jaxves.Numerics(n=16, dt=0.05, field_model=m),
                              jaxves.SaveAt(ts=ts)) for m in ("averaged", "resolved")]
         assert all(int(r.status) == 0 for r in runs)
-        diffs.append(float(np.max(np.abs(runs[0].ys["aspect_ratio"] - runs[1].ys["aspect_ratio"]))))
-    assert diffs[1] < 5e-4 < diffs[0] and diffs[1] < diffs[0] / 10, diffs
+        diffs.append(np.abs(np.asarray(runs[0].ys["aspect_ratio"]) - np.asarray(runs[1].ys["aspect_ratio"])))
+    assert 3.0 < diffs[0].max() / diffs[1].max() < 5.5, [d.max() for d in diffs]  # first order in 1/f
+    assert diffs[1].max() < 5e-3 and diffs[1][-1] < 5e-4
 
 
 def test_averaged_model_needs_one_ac_factor():
