@@ -23,7 +23,7 @@ from .geometry import Shape, reduced_volume
 from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
 from .progress import ProgressBar
 from .shapes import initial_shape
-from .solver import advance, field_drive, plan_steps, prepare, start_fields, step_numerics
+from .solver import advance, field_drive, plan_steps, prepare, start_fields, step_ramp
 
 __all__ = ["simulate", "SimulationError", "frame_times"]
 
@@ -118,8 +118,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     pulse_steps, omega = field_drive(pulse, numerics)
     stepper = make_step(physics, numerics, omega=omega)
     n_steps = plan_steps(pulse_steps, t_end, numerics)
-    _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_numerics(
-        pulse_steps, numerics).ramp()))
+    _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_ramp(pulse_steps, numerics)))
     restarts = pulse_steps.restarts(n_steps)
     level0 = jnp.asarray(levels[0])
     state, hist, fields0, scalars0, nu_shape = _start(stepper, shape, level0)

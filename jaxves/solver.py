@@ -326,18 +326,18 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     _check_inputs(shape, physics, numerics, saveat)
     if is_concrete(t_end):
         check_range("t_end", t_end, 0.0, 1e6, low_open=True)
+    pulse, omega = field_drive(pulse, numerics)
     if n_steps is None:
-        n_steps = plan_steps(field_drive(pulse, numerics)[0], t_end, numerics)
+        n_steps = plan_steps(pulse, t_end, numerics)
     n_steps = tuple(int(c) for c in n_steps)
     if len(n_steps) != pulse.n_segments:
         raise ValueError(f"n_steps = {n_steps} must have one entry per pulse segment ({pulse.n_segments})")
     shape, numerics = prepare(shape, numerics)
-    pulse, omega = field_drive(pulse, numerics)
     ts = _times(saveat.ts, "ts", t_end, t_end)
     frame_ts = _times(saveat.frames, "frames", t_end, np.zeros(0))
     total = sum(n_steps)
     group = int(checkpoint_every) if checkpoint_every else max(1, int(round(math.sqrt(total))))
-    _, dts, levels = pulse.step_times(t_end, n_steps, _ramp(pulse, numerics))
+    _, dts, levels = pulse.step_times(t_end, n_steps, step_ramp(pulse, numerics))
     pad = -total % group
     dts, levels = jnp.pad(dts, (0, pad)), jnp.pad(levels, (0, pad))
     restarts = jnp.pad(jnp.asarray(pulse.restarts(n_steps)), (0, pad))
@@ -349,8 +349,9 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     return sol
 
 
-def _ramp(pulse, numerics):
-    """The graded steps after switches at the pulse's step size (numerics' when the time scale is traced)."""
+def step_ramp(pulse, numerics):
+    """The graded steps after switches at the pulse's step size (``step_numerics``; numerics' own
+    when the time scale is traced), as ``plan_steps`` planned them."""
     return step_numerics(pulse, numerics).ramp() if is_concrete(pulse.time_scale) else numerics.ramp()
 
 

@@ -121,7 +121,7 @@ from .config import PHYSICS_FIELDS, Numerics, Physics
 from .diagnostics import transition_sequence
 from .geometry import Shape, area, aspect_ratio, pole_to_pole_ratio, volume, with_resolution
 from .shapes import initial_shape
-from .solver import SaveAt, plan_steps, solve, step_numerics
+from .solver import SaveAt, plan_steps, solve, step_ramp
 from .io import SWEEP_FORMAT, SWEEP_SCALARS, SWEEP_STRINGS, load_sweep, sweep_dataset, write_atomic
 from .progress import MEMBERS, ProgressBar
 
@@ -215,7 +215,7 @@ def member_schedule(pulse, t_end: float, numerics: Numerics, length: int | None 
     ``numerics`` (see ``Numerics.ramp`` and ``jaxves.pulses``).
     """
     n_steps = plan_steps(pulse, t_end, numerics)
-    ramp = step_numerics(pulse, numerics).ramp()
+    ramp = step_ramp(pulse, numerics)
     _, dts, lv = (np.asarray(x, dtype=np.float64) for x in pulse.step_times(t_end, n_steps, ramp))
     total = int(dts.size)
     length = total if length is None else int(length)

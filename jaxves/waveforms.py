@@ -193,8 +193,9 @@ class Drive(eqx.Module, _Algebra):
     def time_scale(self):
         """The shortest time scale of its waveforms (inf for pulses only)."""
         scales = [leaf.time_scale for leaf in self.leaves()]
-        return min((float(s) for s in scales if is_concrete(s)), default=math.inf) if all(
-            is_concrete(s) for s in scales) else jnp.min(jnp.asarray([jnp.asarray(s, jnp.float64) for s in scales]))
+        if all(is_concrete(s) for s in scales):
+            return min(float(s) for s in scales)
+        return jnp.min(jnp.stack([jnp.asarray(s, jnp.float64) for s in scales]))
 
     def value(self, t):
         return self.combine(self.a.value(t), self.b.value(t))
@@ -224,9 +225,6 @@ class Drive(eqx.Module, _Algebra):
     def marks(self, t_end=None) -> list:
         """Switch marks of its pulses, for plots."""
         return sorted(m for leaf in self.leaves() if isinstance(leaf, _PulseFactor) for m in leaf.pulse.marks(t_end))
-
-    def end_of_field(self, t_end=None):
-        return math.inf
 
     def describe(self) -> str:
         parts = [p.describe() for p in (self.a, self.b)]
