@@ -8,6 +8,7 @@ output, not the nearest step) and at t_end; the scalars at every step.
 """
 from __future__ import annotations
 
+import os
 import warnings
 
 import equinox as eqx
@@ -15,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import checkpoint as checkpoints
 from . import fieldmodel, outputs
 from ._checks import check_range, require_x64
 from .config import Numerics, Physics
@@ -89,7 +91,7 @@ def _checked(shape, physics, numerics, t_end):
 
 
 def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, throw=True,
-             progress=None, steps_per_chunk=200, frames_per_chunk=25, on_chunk=None) -> Result:
+             progress=None, steps_per_chunk=200, frames_per_chunk=25, on_chunk=None, checkpoint=None) -> Result:
     """Simulate the electrohydrodynamics of a vesicle from ``shape`` until ``t_end`` (host driver).
 
     Arguments:
@@ -107,6 +109,10 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
             chunk (the unit of progress and saving); the compiled chunk depends on these and
             on numerics, not on dt, t_end or the pulse.
         on_chunk: callable(partial_result) called after every chunk (incremental saving).
+        checkpoint: path of a checkpoint file (``jaxves.checkpoint``), or None: the whole integrator
+            state is written there after every chunk, and a run that finds the file continues from it,
+            bitwise identical to an uninterrupted run (a checkpoint of other inputs is refused); the
+            file is removed when the run ends (complete or stopped).
     Returns: diagnostics.Result.
     Raises: ValueError for bad input (before any compile); SimulationError.
     """
@@ -135,7 +141,16 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         metadata["poration"] = dict(resting_density=physics.poration.resting_density, volts=physics.poration.volts)
     record = Record(scalars0, np.asarray(fields0), float(level0), metadata)
     bar = ProgressBar(t_end) if progress is True else progress
-    for begin, end, group in chunks:
+    key = checkpoints.fingerprint(shape, physics, repr(numerics), dts, levels, restarts, times,
+                                  (steps_per_chunk, frames_per_chunk)) if checkpoint is not None else ""
+    first = 0
+    if checkpoint is not None and os.path.exists(checkpoint):
+        first, (state, hist), recorded = checkpoints.load(checkpoint, key, (state, hist))
+        record.restore(recorded)
+    status = int(state.status)
+    for index, (begin, end, group) in enumerate(chunks[first:], start=first):
+        if status != STATUS_OK:
+            break
         pad = length - (end - begin)
         save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
         state, hist, rows, row_levels, scalars = advance(
@@ -144,14 +159,16 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
             jnp.asarray(save_ts), True, length)
         record.add(scalars, end - begin, group, rows, row_levels)
         status = int(state.status)
+        if checkpoint is not None:
+            checkpoints.save(checkpoint, key, index + 1, (state, hist), record.arrays())
         if bar is not None:
             bar(float(state.t), t_end)
         if on_chunk is not None:
             on_chunk(record.result(status, float(state.fail_time)))
-        if status != STATUS_OK:
-            break
     if progress is True:
         bar.close()
+    if checkpoint is not None and os.path.exists(checkpoint):
+        os.remove(checkpoint)
     result = record.result(status, float(state.fail_time))
     if status != STATUS_OK and throw:
         raise SimulationError(result.message, result)
@@ -175,6 +192,16 @@ class Record:
             self.steps[k].append(np.asarray(v)[:real_steps])
         self.frame_t.append(times)
         self.frames.append(np.asarray(rows)[: times.size])
+
+    def arrays(self) -> dict:
+        """The record as {name: array} (steps_<scalar>, frame_t, frames), what a checkpoint stores."""
+        return {**{f"steps_{k}": np.concatenate(v) for k, v in self.steps.items()},
+                "frame_t": np.concatenate(self.frame_t), "frames": np.concatenate(self.frames)}
+
+    def restore(self, arrays: dict) -> None:
+        """Continue from the record ``arrays`` of :meth:`arrays`."""
+        self.steps = {k: [arrays[f"steps_{k}"]] for k in self.steps}
+        self.frame_t, self.frames = [arrays["frame_t"]], [arrays["frames"]]
 
     def result(self, status, fail_time) -> Result:
         """The Result so far (a failed run: up to its last good step and the frames before it)."""

@@ -5,19 +5,27 @@ interpret or redraw it: the physical and numerical parameters, the pulse, the
 run's status and transition sequence, and the dimensional setup when there is
 one.
 
-Layout
+Layout (CF-1.10: ``xarray`` and ``cf_xarray`` read the time axes and units without help)
 ------
-Dimensions: ``step`` (one entry per time step, plus t = 0), ``frame`` (saved
-frames), ``node`` (n + 1 nodes from the north pole to the south pole) and
-``coord`` = ["r", "z"].
+Dimensions and their coordinates: ``t`` (the time of every step, from t = 0),
+``frame_t`` (the time of every saved frame), ``node`` (n + 1 nodes from the
+north pole to the south pole) and ``coord`` = ["r", "z"]; so
+``ds.aspect_ratio.plot()`` draws against time.
 
-Per step: t and the scalars of ``jaxves.outputs.SCALARS`` (aspect_ratio, ..., pore_current).
-Per frame: frame_t, shapes (frame, coord, node) and the node fields of ``jaxves.outputs.NODES``
+Per step: the scalars of ``jaxves.outputs.SCALARS`` (aspect_ratio, ..., pore_current).
+Per frame: shapes (frame_t, coord, node) and the node fields of ``jaxves.outputs.NODES``
 (tmp, tension, tau_n, tau_t, log_pores).
-Every variable carries ``units`` (in the dimensionless scales of the model:
-t_c = a C_m / sigma_e, a, E0 a, ...) and ``long_name``.
+Every variable carries ``units`` = '1' (the model is dimensionless), a ``long_name``
+that names its scale, and the scale itself as ``jaxves_units`` (t_c = a C_m / sigma_e,
+a, E0 a, ...); the time coordinates carry ``axis`` = 'T' (with a setup, their copies in seconds do).
+Laboratory units, with a DimensionalSetup: every variable with a physical scale
+again as ``<name>_si`` in SI (UDUNITS spelling, ``outputs.LAB_UNITS``): the
+coordinates t_si and frame_t_si [s] (standard_name 'time', axis 'T'), tmp_pole_si and tmp_si
+[V], level_si [V m-1], shapes_si [m], area_si [m2], tension_si [N m-1], tau_n_si
+and tau_t_si [Pa], energy_si [J], pore_conductance_si [S], pore_current_si [A].
+With poration: pore_density (frame_t, node) [m-2].
 
-Global attributes: format, jaxves_version, created (ISO 8601, UTC), title,
+Global attributes: format, Conventions, jaxves_version, created (ISO 8601, UTC), title,
 preset, physics_<name> for each scalar Physics field, poration (JSON of the
 dimensionless jaxves.Poration parameters, '' without poration), numerics_<name> for each
 Numerics field, pulse (its ``describe()``), pulse_kind, pulse_switch_times,
@@ -57,13 +65,13 @@ import dataclasses
 import datetime
 import json
 import os
-import tempfile
 
 import numpy as np
 import pandas as pd
 import xarray as xr
 
 from . import outputs, pulses, waveforms
+from ._atomic import replace_atomically
 from .config import PHYSICS_FIELDS
 from .diagnostics import Result
 from .units import DimensionalSetup
@@ -72,22 +80,68 @@ __all__ = ["FORMAT", "VARIABLES", "save", "load", "to_dataset", "from_dataset", 
            "SWEEP_FORMAT", "SWEEP_SCALARS", "SWEEP_STRINGS", "sweep_dataset", "load_sweep", "as_grid"]
 
 #: value of the ``format`` global attribute of a run's file
-FORMAT = "jaxves-result-1"
+FORMAT = "jaxves-result-2"
+#: formats :func:`load` reads (1: the same variables on index dimensions step / frame, without CF attributes)
+READABLE_FORMATS = ("jaxves-result-1", FORMAT)
 #: value of the ``format`` global attribute of a sweep's file
 SWEEP_FORMAT = "jaxves-sweep-1"
 
+#: the CF conventions the files follow
+CONVENTIONS = "CF-1.10"
+#: the time coordinates of a run's file: the step times and the frame times
+TIME_COORDS = ("t", "frame_t")
+#: suffix of the laboratory-unit copy of a variable (files with a DimensionalSetup)
+LAB_SUFFIX = "_si"
+
+
 def _variables() -> dict:
-    """{name: (dims, units, long_name)} of a run's file, from the one declaration of the outputs."""
-    per_step = {f.name: (("step",), f.units, f.description) for f in (outputs.TIME,) + outputs.SCALARS}
+    """{name: (dims, model units, long_name)} of a run's file, from the one declaration of the outputs."""
+    per_step = {f.name: (("t",), f.units, f.description) for f in (outputs.TIME,) + outputs.SCALARS}
     r = outputs.FIELDS["r"]
-    per_frame = {"frame_t": (("frame",), outputs.TIME.units, "time of the saved frame"),
-                 "shapes": (("frame", "coord", "node"), r.units, "generating curve (r, z) from the north pole to the south pole")}
-    per_frame.update({f.name: (("frame", "node"), f.units, f.description) for f in outputs.NODES if f.name not in ("r", "z")})
+    per_frame = {"frame_t": (("frame_t",), outputs.TIME.units, "time of the saved frame"),
+                 "shapes": (("frame_t", "coord", "node"), r.units, "generating curve (r, z) from the north pole to "
+                                                                     "the south pole")}
+    per_frame.update({f.name: (("frame_t", "node"), f.units, f.description)
+                      for f in outputs.NODES if f.name not in ("r", "z")})
     return {**per_step, **per_frame}
 
 
-#: the variables of a run's file: {name: (dims, units, long_name)} (``jaxves.outputs``)
+#: the variables of a run's file: {name: (dims, model units, long_name)} (``jaxves.outputs``)
 VARIABLES = _variables()
+
+
+def cf_attrs(units: str, long_name: str) -> dict:
+    """CF attributes of a variable in the model's units: units '1' (the model is dimensionless) and the
+    scale it is measured in as ``jaxves_units`` (e.g. 'E0 a'), named in the long_name too."""
+    if units == "1":
+        return {"units": "1", "long_name": long_name}
+    return {"units": "1", "long_name": f"{long_name} [units of {units}]", "jaxves_units": units}
+
+
+def _time_attrs(long_name: str, axis: bool) -> dict:
+    return {**cf_attrs(outputs.TIME.units, long_name), **({"axis": "T"} if axis else {})}
+
+
+def _lab_variables(result, dimensional, poration) -> tuple:
+    """(coords, data) in laboratory units: every variable with a scale in ``outputs.LAB_UNITS`` times its
+    factor for ``dimensional`` (name + LAB_SUFFIX), and the pore density N0 exp(log_pores) [m-2]."""
+    coords, data = {}, {}
+    if dimensional is not None:
+        for name, (dims, units, long_name) in VARIABLES.items():
+            if units not in outputs.LAB_UNITS:
+                continue
+            si, factor = outputs.LAB_UNITS[units]
+            attrs = {"units": si, "long_name": long_name}
+            values = np.asarray(getattr(result, name)) * factor(dimensional)
+            if name in TIME_COORDS:
+                coords[name + LAB_SUFFIX] = (dims, values, {**attrs, "standard_name": "time", "axis": "T"})
+            else:
+                data[name + LAB_SUFFIX] = xr.Variable(dims, values, attrs=attrs)
+    if poration is not None:
+        data["pore_density"] = xr.Variable(
+            VARIABLES["log_pores"][0], poration.resting_density * np.exp(np.asarray(result.log_pores)),
+            attrs={"units": "m-2", "long_name": "pore density N = N0 exp(log_pores)"})
+    return coords, data
 
 
 def _fields(obj) -> dict:
@@ -132,24 +186,28 @@ def to_dataset(result, *, physics, numerics, pulse, preset=None, dimensional=Non
     """The xarray.Dataset that :func:`save` writes (see the module docstring)."""
     from . import __version__
 
-    n_steps, n_frames = np.shape(result.t)[0], np.shape(result.frame_t)[0]
     n_nodes = np.shape(result.shapes)[-1]
-    data = {}
+    data, coords = {}, {}
     for name, (dims, units, long_name) in VARIABLES.items():
         values = np.asarray(getattr(result, name))
-        data[name] = xr.Variable(dims, values, attrs={"units": units, "long_name": long_name})
-    coords = {
-        "step": ("step", np.arange(n_steps), {"long_name": "time step index (0 = initial state)"}),
-        "frame": ("frame", np.arange(n_frames), {"long_name": "saved frame index"}),
-        "node": ("node", np.arange(n_nodes), {"long_name": "node index from the north pole (0) to the south pole (n)"}),
-        "coord": ("coord", np.array(["r", "z"]), {"long_name": "cylindrical coordinate (r radial, z along the field)"}),
-    }
+        if name in TIME_COORDS:
+            coords[name] = (dims, values, _time_attrs(long_name, axis=dimensional is None))
+        else:
+            data[name] = xr.Variable(dims, values, attrs=cf_attrs(units, long_name))
+    coords["node"] = ("node", np.arange(n_nodes), {"long_name": "node index from the north pole (0) to the south "
+                                                                "pole (n)"})
+    coords["coord"] = ("coord", np.array(["r", "z"]), {"long_name": "cylindrical coordinate (r radial, z along the "
+                                                                    "field)"})
+    lab_coords, lab_data = _lab_variables(result, dimensional, physics.poration)
+    coords.update(lab_coords)
+    data.update(lab_data)
     t = np.asarray(result.t)
     t_reached = float(t[-1]) if t.size else 0.0
     t_end = float(result.metadata.get("t_end", np.nan)) if isinstance(result.metadata, dict) else np.nan
     preset_name = getattr(preset, "name", preset)
     g = {
         "format": FORMAT,
+        "Conventions": CONVENTIONS,
         "title": f"jaxves simulation{': ' + preset_name if preset_name else ''} ({pulse.describe()})",
         "jaxves_version": __version__,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
@@ -205,7 +263,8 @@ def save(result, path, *, physics, numerics, pulse, preset=None, dimensional=Non
     """
     ds = to_dataset(result, physics=physics, numerics=numerics, pulse=pulse, preset=preset,
                     dimensional=dimensional, attrs=attrs)
-    return write_atomic(ds, path, encoding={name: {"_FillValue": None} for name in VARIABLES})
+    return write_atomic(ds, path, encoding={name: {"_FillValue": None} for name in ds.variables
+                                            if ds[name].dtype.kind == "f"})
 
 
 def write_atomic(ds, path, encoding=None) -> str:
@@ -215,24 +274,8 @@ def write_atomic(ds, path, encoding=None) -> str:
     which then replaces ``path`` in one step (``os.replace``); on any error,
     Ctrl-C included, the temporary file is removed and ``path`` is untouched.
     """
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".~" + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
-    os.close(fd)
-    umask = os.umask(0)
-    os.umask(umask)
-    os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual permissions
-    try:
-        ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4", encoding=encoding)
-        os.replace(tmp, path)
-    except BaseException:  # includes KeyboardInterrupt: never leave the temporary file
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    return path
+    return replace_atomically(path, lambda tmp: ds.to_netcdf(tmp, engine="netcdf4", format="NETCDF4",
+                                                             encoding=encoding))
 
 
 def _get(attrs, key, default=None):
@@ -247,8 +290,8 @@ def from_dataset(ds):
 
     a = ds.attrs
     fmt = a.get("format", "")
-    if fmt != FORMAT:
-        raise ValueError(f"not a jaxves result file (format attribute {fmt!r}, expected {FORMAT!r})")
+    if fmt not in READABLE_FORMATS:
+        raise ValueError(f"not a jaxves result file (format attribute {fmt!r}, expected one of {READABLE_FORMATS})")
     arrays = {name: np.asarray(ds[name].values) for name in VARIABLES}
     result = Result(**arrays, status=int(_get(a, "status")), fail_time=float(_get(a, "fail_time")),
                     message=str(_get(a, "message")), metadata=json.loads(a["result_metadata"]))
@@ -267,7 +310,7 @@ def from_dataset(ds):
     if dim:
         fields = {f.name for f in dataclasses.fields(DimensionalSetup)}
         dimensional = DimensionalSetup(**{k: v for k, v in dim.items() if k in fields})
-    standard = {"format", "title", "jaxves_version", "created", "preset", "pulse", "pulse_kind", "pulse_spec",
+    standard = {"format", "Conventions", "title", "jaxves_version", "created", "preset", "pulse", "pulse_kind", "pulse_spec",
                 "pulse_switch_times", "pulse_levels", "pulse_rise_time", "t_end", "t_reached", "complete",
                 "status", "fail_time", "message", "sequence", "final_shape_kind", "result_metadata", "poration"}
     extra = {k: _get(a, k) for k in a
@@ -335,23 +378,24 @@ def sweep_dataset(store: dict, params: dict, series_t, n_nodes: int, attrs: dict
     m = len(store["done"])
     data = {}
     for name, (_, _, units, long_name) in SWEEP_SCALARS.items():
-        data[name] = xr.Variable(("member",), store[name], attrs={"units": units, "long_name": long_name})
+        data[name] = xr.Variable(("member",), store[name], attrs=cf_attrs(units, long_name))
     for name, long_name in SWEEP_STRINGS.items():
         data[name] = xr.Variable(("member",), np.asarray(store[name], dtype=object), attrs={"long_name": long_name})
     for name, what in (("aspect_ratio_series", "aspect ratio"), ("pole_ratio_series", "pole-to-pole ratio")):
         data[name] = xr.Variable(("member", "time"), store[name], attrs={
             "units": "1", "long_name": f"{what} interpolated onto the time grid (NaN after a failure)"})
+    r = outputs.FIELDS["r"]
     for name in ("final_r", "final_z"):
-        data[name] = xr.Variable(("member", "node"), store[name],
-                                 attrs={"units": "a", "long_name": f"final shape {name[-1]}"})
+        data[name] = xr.Variable(("member", "node"), store[name], attrs=cf_attrs(r.units, f"final shape {name[-1]}"))
     coords = {
         "member": ("member", np.arange(m), {"long_name": "member index (C order over the grid)"}),
-        "time": ("time", np.asarray(series_t), {"units": "t_c", "long_name": "time of the subsampled series"}),
+        "time": ("time", np.asarray(series_t), _time_attrs("time of the subsampled series", axis=True)),
         "node": ("node", np.arange(n_nodes), {"long_name": "node index from the north pole"}),
     }
     for name, values in params.items():
-        coords[name] = ("member", values, {"long_name": f"swept parameter {name}"})
-    return xr.Dataset(data, coords=coords, attrs=attrs)
+        what = "Physics field" if name in PHYSICS_FIELDS else "pulse parameter (argument of the sweep's pulse function)"
+        coords[name] = ("member", values, {"units": "1", "long_name": f"swept {what} {name}"})
+    return xr.Dataset(data, coords=coords, attrs={"Conventions": CONVENTIONS, **attrs})
 
 
 def load_sweep(path):
@@ -372,4 +416,6 @@ def as_grid(ds):
     index = pd.MultiIndex.from_product(axes, names=[f"_{name}" for name in names])
     out = ds.drop_vars(names + ["member"]).assign_coords(xr.Coordinates.from_pandas_multiindex(index, "member"))
     out = out.unstack("member").rename({f"_{name}": name for name in names})
+    for name in names:
+        out[name].attrs = dict(ds[name].attrs)
     return out.transpose(*names, ...)

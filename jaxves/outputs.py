@@ -7,15 +7,18 @@ and descriptions from ``SCALARS`` (one value per saved time) and ``NODES``
 Units are those of the dimensionless model of the seed paper (Das et al., Sec. II):
 time in t_c = a C_m / sigma_e, lengths in the equivalent radius a, the TMP in
 E0 a, stresses in eps_e eps0 E0^2, the tension in mu_e a / t_c, the energy in
-8 pi kappa_b.
+8 pi kappa_b; ``LAB_UNITS`` gives each scale in SI (UDUNITS spelling) for a
+``jaxves.units.DimensionalSetup``.
 """
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
 import jax.numpy as jnp
 
 from .geometry import Shape, area, bending_energy, extents, surface_integral, volume
+from .units import EPS0
 
 
 class Field(NamedTuple):
@@ -35,7 +38,7 @@ SCALARS = (
     Field("area", "a^2", "membrane area"),
     Field("volume", "a^3", "enclosed volume"),
     Field("energy", "8 pi kappa_b", "Helfrich bending energy"),
-    Field("level", "1", "field amplitude e(t) of the step ending here (applied field e(t) E0 along +z)"),
+    Field("level", "E0", "field amplitude e(t) of the step ending here (applied field e(t) E0 along +z)"),
     Field("pore_fraction", "1", "area fraction of the membrane covered by pores, integral of N pi r_p^2 dA / A "
                                 "(jaxves.poration; 0 without poration)"),
     Field("pore_conductance", "sigma_e a", "total conductance of the pores opened beyond the resting density, "
@@ -61,6 +64,21 @@ NODE_NAMES = tuple(f.name for f in NODES)
 #: row of ln(N / N0) in the node fields of a step and of saved frames
 LOG_PORES_ROW = NODE_NAMES.index("log_pores")
 FIELDS = {f.name: f for f in (TIME,) + SCALARS + NODES}
+
+#: laboratory units of the model's scales: scale -> (UDUNITS unit, factor from a jaxves.units.DimensionalSetup)
+LAB_UNITS = {
+    "t_c": ("s", lambda d: d.t_c),
+    "a": ("m", lambda d: d.a),
+    "a^2": ("m2", lambda d: d.a**2),
+    "a^3": ("m3", lambda d: d.a**3),
+    "E0": ("V m-1", lambda d: d.E0),
+    "E0 a": ("V", lambda d: d.potential_scale),
+    "eps_e eps0 E0^2": ("Pa", lambda d: d.eps_e * EPS0 * d.E0**2),
+    "mu_e a / t_c": ("N m-1", lambda d: d.mu_e * d.a / d.t_c),
+    "8 pi kappa_b": ("J", lambda d: 8 * math.pi * d.kappa_b),
+    "sigma_e a": ("S", lambda d: d.sigma_e * d.a),
+    "sigma_e E0 a^2": ("A", lambda d: d.sigma_e * d.E0 * d.a**2),
+}
 
 
 def scalars(r, z, tmp, level, log_pores, poration=None) -> dict:

@@ -1,5 +1,6 @@
 """jaxves.io: a Result and its inputs round-trip exactly through one NetCDF file, written atomically."""
 import dataclasses
+import importlib
 import os
 
 import numpy as np
@@ -81,16 +82,60 @@ def test_file_is_self_describing(saved):
 
     path = saved[0]
     ds = xr.load_dataset(path)
-    assert set(ds.sizes) == {"step", "frame", "node", "coord"}
+    assert set(ds.sizes) == {"t", "frame_t", "node", "coord"}
     assert list(ds.coord.values) == ["r", "z"]
-    assert ds.shapes.dims == ("frame", "coord", "node")
+    assert ds.shapes.dims == ("frame_t", "coord", "node")
     for name in io.VARIABLES:
         assert ds[name].attrs["units"] and ds[name].attrs["long_name"], name
-    assert ds.t.attrs["units"] == "t_c" and ds.tmp.attrs["units"] == "E0 a"
-    for key in ("jaxves_version", "created", "preset", "physics_beta", "numerics_n", "pulse", "pulse_switch_times",
-                "pulse_levels", "t_end", "status", "message", "sequence", "dimensional_E0", "dimensional_t_c_s"):
+    assert ds.tmp.attrs["units"] == "1" and ds.tmp.attrs["jaxves_units"] == "E0 a"
+    assert "units of E0 a" in ds.tmp.attrs["long_name"]
+    for key in ("Conventions", "jaxves_version", "created", "preset", "physics_beta", "numerics_n", "pulse",
+                "pulse_switch_times", "pulse_levels", "t_end", "status", "message", "sequence", "dimensional_E0",
+                "dimensional_t_c_s"):
         assert key in ds.attrs, key
     assert oct(os.stat(path).st_mode & 0o777) != oct(0o600)  # not the private mode of a temporary file
+
+
+def test_xarray_and_cf_xarray_read_time_axes_and_laboratory_units(saved):
+    """Time is the coordinate of every series (a plot is against time, not the step index), cf_xarray finds
+    the time axis and the time in seconds, and the _si variables are the model's values times the setup's
+    scales (the TMP in volts: E0 a, tractions in Pa: eps_e eps0 E0^2, from the DimensionalSetup by hand)."""
+    importlib.import_module("cf_xarray")  # registers the .cf accessor of xarray
+    import xarray as xr
+
+    path, result, _, dim = saved
+    ds = xr.load_dataset(path)
+    assert ds.aspect_ratio.dims == ("t",) and "t" in ds.aspect_ratio.coords
+    assert np.array_equal(ds.aspect_ratio.coords["t"].values, result.t)
+    assert ds.aspect_ratio.cf["time"].name == "t_si" and ds.tmp.cf["T"].name == "frame_t_si"
+    assert ds.t_si.attrs["units"] == "s" and ds.frame_t_si.attrs["units"] == "s"
+    np.testing.assert_allclose(ds.t_si.values, result.t * dim.a * dim.C_m / dim.sigma_e, rtol=1e-15)
+    np.testing.assert_allclose(ds.tmp_si.values, result.tmp * dim.E0 * dim.a, rtol=1e-15)
+    assert ds.tmp_pole_si.attrs["units"] == "V" and ds.tau_n_si.attrs["units"] == "Pa"
+    np.testing.assert_allclose(ds.tau_n_si.values, result.tau_n * dim.eps_e * units.EPS0 * dim.E0**2, rtol=1e-15)
+    np.testing.assert_allclose(ds.shapes_si.values, result.shapes * dim.a, rtol=1e-15)
+    assert "aspect_ratio_si" not in ds and "pore_density" not in ds  # dimensionless; no poration
+    assert ds.aspect_ratio.sel(t=result.t[3]).item() == result.aspect_ratio[3]
+
+
+def test_every_output_scale_has_laboratory_units():
+    from jaxves import outputs
+
+    for field in (outputs.TIME,) + outputs.SCALARS + outputs.NODES:
+        assert field.units == "1" or field.units in outputs.LAB_UNITS, field
+
+
+def test_file_without_setup_has_no_laboratory_variables(run, tmp_path):
+    import xarray as xr
+
+    result, pulse = run
+    path = io.save(result, tmp_path / "plain.nc", physics=jaxves.Physics(**PHYSICS),
+                   numerics=jaxves.Numerics(**NUMERICS), pulse=pulse)
+    ds = xr.load_dataset(path)
+    assert not [name for name in ds.variables if name.endswith(io.LAB_SUFFIX)]
+    importlib.import_module("cf_xarray")  # registers the .cf accessor of xarray
+
+    assert ds.aspect_ratio.cf["T"].name == "t" and ds.t.attrs["units"] == "1"  # time in t_c: dimensionless
 
 
 def test_dc_pulse_and_failed_status_round_trip(run, tmp_path):

@@ -154,6 +154,14 @@ def test_simulate_records_pores_for_files_figures_and_design_objectives(tmp_path
     loaded, info = io.load(path)
     np.testing.assert_array_equal(loaded.log_pores, res.log_pores)
     np.testing.assert_array_equal(loaded.pore_current, res.pore_current)
+    import xarray as xr
+
+    ds = xr.load_dataset(path)  # laboratory units: pores per m^2, volts, amperes
+    assert ds.pore_density.attrs["units"] == "m-2" and ds.pore_density.dims == ("frame_t", "node")
+    np.testing.assert_allclose(ds.pore_density.values, 1.5e9 * np.exp(res.log_pores), rtol=1e-15)
+    np.testing.assert_allclose(ds.pore_current_si.values, res.pore_current * CELL.sigma_e * CELL.E0 * CELL.a**2,
+                               rtol=1e-15)
+    np.testing.assert_allclose(ds.tmp_pole_si.values, res.tmp_pole * CELL.E0 * CELL.a, rtol=1e-15)
     files = plot.save_all(res, str(tmp_path), "cell", animation=False, dimensional=CELL)
     assert "pores" in files
     exp = design.experiment(physics, pulses.unipolar(4.0), 6.0, jaxves.Numerics(n=12, dt=0.05), shape=jaxves.sphere(12))

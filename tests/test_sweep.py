@@ -6,6 +6,7 @@ blows up within a step), chunks of two so every chunk holds a good and a bad
 member. One compile each for the lax.map batch, the vmap batch, the unbatched
 reference and (in a subprocess, started first so it overlaps) the two-device run.
 """
+import importlib
 import os
 import subprocess
 import sys
@@ -165,6 +166,11 @@ def test_as_grid(reference):
     np.testing.assert_array_equal(g["width"].values, GRID["width"])
     assert g["status"].sel(beta=1.0).values.tolist() == [0, 0]
     assert g["aspect_ratio_series"].dims == ("width", "beta", "time")
+    importlib.import_module("cf_xarray")  # registers the .cf accessor of xarray
+
+    assert ds.attrs["Conventions"].startswith("CF-") and g["beta"].attrs["units"] == "1"
+    assert "Physics field beta" in g["beta"].attrs["long_name"] and "pulse parameter" in g["width"].attrs["long_name"]
+    assert g["aspect_ratio_series"].cf["T"].name == "time" and g["time"].attrs["jaxves_units"] == "t_c"
 
 
 def test_sharded_two_devices_equals_single_device(reference, sharded_job):
