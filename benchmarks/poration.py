@@ -100,13 +100,19 @@ def deforming_rows():
     return rows, float(np.max(np.abs(ref_ar - bare)))
 
 
-def below_threshold_rows():
+def below_threshold_rows(repeats=5):
+    """AR difference and CPU with and without poration below threshold, at the deforming vesicle's resolution
+    (n = 32, dt = 0.01, 1400 steps): the compiled programs warm, the runs interleaved, the fastest of
+    ``repeats`` each (the spread of a 2-core machine is larger than the overhead measured)."""
     weak = VESICLE.replace(E0=1e4)
-    out = {}
-    for porated in (False, True):
-        ar, lp, tmp, cpu, _ = vesicle_run(weak, pulses.unipolar(10.5), 14.0, 24, 0.05, porated)
-        out[porated] = dict(ar=ar, cpu=cpu, max_tmp_V=float(tmp.max() * weak.E0 * weak.a), max_log_pores=float(lp.max()))
-    return dict(cpu_without=out[False]["cpu"], cpu_with=out[True]["cpu"], max_tmp_V=out[True]["max_tmp_V"],
+    out = {porated: dict(cpu=[]) for porated in (False, True)}
+    for _ in range(repeats):
+        for porated in (False, True):
+            ar, lp, tmp, cpu, _ = vesicle_run(weak, pulses.unipolar(10.5), 14.0, 32, 0.01, porated)
+            out[porated].update(ar=ar, max_tmp_V=float(tmp.max() * weak.E0 * weak.a), max_log_pores=float(lp.max()))
+            out[porated]["cpu"].append(cpu)
+    return dict(cpu_without=min(out[False]["cpu"]), cpu_with=min(out[True]["cpu"]), max_tmp_V=out[True]["max_tmp_V"],
+                cpu_all_without=out[False]["cpu"], cpu_all_with=out[True]["cpu"],
                 max_log_pores=out[True]["max_log_pores"], ar_difference=float(np.max(np.abs(out[True]["ar"] - out[False]["ar"]))))
 
 
@@ -165,7 +171,7 @@ def main():
               f"{r['max_log_pores']:.2f} | {r['max_tmp_V']:.3f} | {r['cpu']:.1f} |" for r in deforming]
     lines += ["", f"The pores change AR(t) by at most {pore_effect:.2e} (n = 32, dt = 0.0025, with against without).", "",
               "## 3. Below threshold", "",
-              f"The same vesicle at E0 = 0.1 kV/cm, n = 24, dt = 0.05: largest pole TMP {below['max_tmp_V']:.3f} V, "
+              f"The same vesicle at E0 = 0.1 kV/cm, n = 32, dt = 0.01 (fastest of 5 interleaved warm runs): largest pole TMP {below['max_tmp_V']:.3f} V, "
               f"largest ln N/N0 {below['max_log_pores']:.2e}; AR with and without poration differ by "
               f"{below['ar_difference']:.1e}; CPU {below['cpu_with']:.2f} s with, {below['cpu_without']:.2f} s without "
               f"({below['cpu_with'] / below['cpu_without']:.2f}x).", "",

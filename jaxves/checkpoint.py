@@ -12,6 +12,7 @@ the frame times and the chunking) refuses a checkpoint of another run.
 """
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import os
 import zipfile
@@ -21,7 +22,7 @@ import numpy as np
 
 from ._atomic import replace_atomically
 
-__all__ = ["fingerprint", "save", "load"]
+__all__ = ["fingerprint", "settings", "save", "load"]
 
 #: value of the ``format`` entry of a checkpoint file
 FORMAT = "jaxves-checkpoint-1"
@@ -41,6 +42,15 @@ def fingerprint(*parts) -> str:
                 digest.update(repr(leaf).encode())
         digest.update(b"|")
     return digest.hexdigest()
+
+
+def settings(module) -> tuple:
+    """The fields of a settings module (e.g. jaxves.Numerics) as (name, value) with numbers as float64,
+    so that 0.05 read from a file and the default 0.05, or 1 and 1.0, give one fingerprint."""
+    def canonical(value):
+        is_number = isinstance(value, (int, float, np.number)) and not isinstance(value, (bool, np.bool_))
+        return np.float64(value) if is_number else repr(value)
+    return tuple((f.name, canonical(getattr(module, f.name))) for f in dataclasses.fields(module))
 
 
 def save(path, key: str, next_chunk: int, carry, record: dict) -> None:

@@ -1,8 +1,10 @@
-"""Command-line interface: ``jaxves presets | run | plot | compare | sweep``.
+"""Command-line interface: ``jaxves presets | init | run | plot | compare | sweep``.
 
     jaxves presets [-v]
-    jaxves run PRESET_OR_CONFIG.toml --out DIR [--n N --dt DT --scheme S --t-end T
+    jaxves init [FILE.toml] [--scene up|dc|bp|two-step|ac|exponential|waveform|poration|lab] [--overwrite]
+    jaxves run PRESET_OR_CONFIG.toml_OR_RUN.nc --out DIR [--n N --dt DT --scheme S --t-end T
                --save-every S --name NAME --no-animation --overwrite]
+    jaxves run --resume DIR   (continue the interrupted run in DIR, bitwise as if never stopped)
     jaxves plot RESULT.nc [--out DIR] [--no-animation]
     jaxves compare A.nc B.nc ... --out FILE.png [--labels A B ...]
     jaxves sweep --out FILE.nc [--pulse up|bp|dc --beta-range LO HI --width-range LO HI
@@ -14,14 +16,18 @@ some members failed), 2 bad input (one line on stderr, no traceback), 130
 interrupted (Ctrl-C; the data file holds what was computed).
 
 Configuration files (TOML) have the sections [physics] or [dimensional],
-[pulse], [numerics] and [run]; see docs/cli.md for every key. The valid values
-of the physical and numerical parameters are those of ``jaxves.config``.
+[poration], [pulse], [numerics] and [run]; see docs/cli.md for every key. The valid values
+of the physical and numerical parameters are those of ``jaxves.config``; quantity strings
+('10 um', '100 us') are read by ``jaxves.quantities``. ``jaxves run`` stores the resolved
+configuration in its data file (``spec_to_toml``), so ``jaxves run RUN.nc`` reruns it.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import json
 import math
+import numbers
 import os
 import re
 import sys
@@ -29,17 +35,18 @@ import time
 import tomllib
 import warnings
 
+import equinox as eqx
 import numpy as np
 
-from . import driver, io, plot, presets, pulses, runtime, shapes, sweep
+from . import driver, io, plot, poration, presets, pulses, quantities, runtime, shapes, sweep, waveforms
 from ._checks import format_interval, in_range
 from .config import (CHOICES, FIELD_TYPES, N_MULTIPLE, NUMERICS_FIELDS, PHYSICS_FIELDS, RANGES, Numerics, Physics,
                      field_problem)
 from .progress import ProgressBar
-from .units import DimensionalSetup
+from .units import UNITS, DimensionalSetup, kv_per_cm, seed_typical
 
 __all__ = ["main", "ConfigError", "RunSpec", "load_config", "spec_from_config", "spec_from_preset",
-           "auto_save_every"]
+           "spec_from_result", "spec_to_toml", "toml_value", "toml_text", "SCENES", "init_text", "auto_save_every"]
 
 
 class ConfigError(ValueError):
@@ -98,26 +105,38 @@ def _check_choice(label, value, choices, err=ConfigError):
 _TM = re.compile(r"^\s*(?P<f>[-+]?(\d+\.?\d*|\.\d+)([eE][-+]?\d+)?)?\s*\*?\s*t_m\s*(/\s*(?P<d>\d+\.?\d*|\.\d+))?\s*$")
 
 
-def _parse_time(label, value, t_m, lo=0.0, lo_open=True, err=ConfigError):
-    """A time given as a number (units of t_c) or as a multiple of t_m ('0.5 t_m', 't_m/2', '2*t_m')."""
-    if isinstance(value, str):
-        m = _TM.match(value)
-        if not m:
-            raise err(f"{label} = {value!r} must be a number or a multiple of t_m such as \"0.5 t_m\"")
-        factor = float(m.group("f")) if m.group("f") else 1.0
-        if m.group("d"):
-            d = float(m.group("d"))
+def _parse_time(label, value, scales, lo=0.0, lo_open=True, err=ConfigError, unit=None):
+    """A time in units of t_c: a number (t_c, or ``unit`` for the alias keys: 'us' for *_us), a
+    multiple of t_m ('0.5 t_m', 't_m/2', '2*t_m'), or with a dimensional setup a quantity ('100 us',
+    '5 ms'; ``jaxves.quantities``). scales: (t_m, t_c in seconds or None without a dimensional setup)."""
+    t_m, t_c = scales
+    match = _TM.match(value) if isinstance(value, str) else None
+    if match:
+        factor = float(match.group("f")) if match.group("f") else 1.0
+        if match.group("d"):
+            d = float(match.group("d"))
             if d == 0:
                 raise err(f"{label} = {value!r} divides by zero")
             factor /= d
         v = factor * t_m
-        if not in_range(v, lo, math.inf, lo_open):
-            raise err(f"{label} = {value!r} (= {v:g}) is outside the valid range "
-                      f"{format_interval(lo, math.inf, lo_open)}")
-        return v
-    if not _is_number(value):
+    elif isinstance(value, str) or unit is not None:
+        if t_c is None:
+            if unit is not None:
+                raise err(f"{label} needs a [dimensional] section ({unit} are converted with t_c = a C_m / sigma_e)")
+            raise err(f"{label} = {value!r} must be a number or a multiple of t_m such as \"0.5 t_m\" (a time in "
+                      "seconds such as '100 us' needs a [dimensional] section)")
+        try:
+            v = quantities.to_si(label, value, unit or "s") / t_c
+        except ValueError as e:
+            raise err(str(e)) from None
+    elif _is_number(value):
+        v = float(value)
+    else:
         raise err(f"{label} = {_show(value)} must be a number or a multiple of t_m such as \"0.5 t_m\"")
-    return _check_number(label, value, lo, lo_open=lo_open, err=err)
+    if not in_range(v, lo, math.inf, lo_open):
+        shown = _show(value) if v == value else f"{_show(value)} (= {v:g} t_c)"
+        raise err(f"{label} = {shown} is outside the valid range {format_interval(lo, math.inf, lo_open)}")
+    return v
 
 
 def _check_name(label, value, err=ConfigError) -> str:
@@ -136,16 +155,26 @@ PULSE_PARAMS = {
     "two_step": ("width1", "width2", "ratio"),
     "schedule": ("times", "amplitudes"),
 }
-_PULSE_TIMES = {"width", "d1", "d2", "width1", "width2", "times", "rise_time"}
-#: smooth waveforms (jaxves.waveforms): required and optional keys of each kind
+_PULSE_TIMES = {"width", "d1", "d2", "width1", "width2", "times", "rise_time", "tau"}
+#: smooth waveforms (jaxves.waveforms): required and optional keys of each kind (a waveform takes
+#: a CSV file, or its samples inline as times and values)
 WAVEFORM_PARAMS = {
     "ac": (("frequency",), ("width", "phase", "amplitude")),
     "exponential": (("tau",), ("amplitude",)),
-    "waveform": (("file",), ()),
+    "waveform": ((), ("file", "times", "values")),
 }
+#: the keys of an AC frequency and the unit of a number under each (None: 1/t_c)
+FREQUENCY_KEYS = {"frequency": None, "frequency_hz": "Hz", "frequency_khz": "kHz"}
 RUN_KEYS = ("preset", "name", "t_end", "save_every", "shape_times", "start", "branch")
 _RUN_TIMES = {"t_end", "save_every", "shape_times"}
-SECTIONS = ("physics", "dimensional", "pulse", "numerics", "run")
+#: keys of [poration]: enabled, the SI parameters of jaxves.poration.DEFAULTS and pore_conductivity
+PORATION_KEYS = ("enabled", *poration.DEFAULTS, "pore_conductivity")
+SECTIONS = ("physics", "dimensional", "poration", "pulse", "numerics", "run")
+
+
+def _poration_unit(key: str) -> str:
+    """The SI unit of a [poration] parameter (a conductivity for pore_conductivity)."""
+    return poration.DEFAULTS[key][1] if key in poration.DEFAULTS else UNITS["sigma_e"]
 
 
 @dataclasses.dataclass
@@ -163,6 +192,7 @@ class RunSpec:
     branch: str = "prolate"
     preset: str | None = None
     dimensional: object = None  # jaxves.units.DimensionalSetup
+    poration: dict | None = None  # the SI parameters of physics.poration ([poration]), None without pores
     source: str = ""
     expect: str = ""
 
@@ -206,14 +236,19 @@ def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec
         if key not in RUN_KEYS and not (key.endswith("_us") and key[:-3] in _RUN_TIMES):
             raise ConfigError(f"[run] unknown key {key!r} (valid keys: {', '.join(RUN_KEYS)})")
     base = _run_preset(run)
-    physics, dimensional = _read_physics(data, base)
-    scales = (float(physics.t_m), dimensional.t_c if dimensional is not None else None)
+    physics, dimensional, pores = _read_physics(data, base)
+    scales = _scales(physics, dimensional)
     pulse = _read_pulse(data["pulse"], scales, dimensional, source) if "pulse" in data else (
         base.pulse if base else pulses.dc())
     numerics = _read_numerics(data.get("numerics", {}))
     spec = RunSpec(name=name, physics=physics, pulse=pulse, t_end=0.0, numerics=numerics, dimensional=dimensional,
-                   source=source)
+                   poration=pores, source=source)
     return _read_run(run, base, spec, scales)
+
+
+def _scales(physics, dimensional) -> tuple:
+    """(t_m, t_c in seconds or None): what times are converted with (``_parse_time``)."""
+    return float(physics.t_m), dimensional.t_c if dimensional is not None else None
 
 
 def _run_preset(run: dict):
@@ -236,7 +271,8 @@ def _strip_prefix(msg: str) -> str:
 
 
 def _read_physics(data: dict, base):
-    """(Physics, DimensionalSetup or None) from [physics] or [dimensional], on top of the preset's or the defaults."""
+    """(Physics, DimensionalSetup or None, [poration] SI parameters or None) from [physics] or
+    [dimensional] and [poration], on top of the preset's values or the defaults."""
     if base is not None:
         values = dict(base.physics)
         values.setdefault("conductance", 0.0)
@@ -253,9 +289,6 @@ def _read_physics(data: dict, base):
         dim = dict(data["dimensional"])
         if "nu" in dim:
             values["nu"] = _check_field("[dimensional] nu", "nu", dim.pop("nu"))
-        for key, value in dim.items():
-            if not _is_number(value) and not isinstance(value, list):
-                raise ConfigError(f"[dimensional] {key} = {_show(value)} must be a number")
         try:
             dimensional = DimensionalSetup.from_dict(dim)
         except ValueError as e:
@@ -264,35 +297,68 @@ def _read_physics(data: dict, base):
         for key, value in derived.items():
             _check_field(f"[dimensional] gives {key}", key, value)
         values.update(derived)
+    pores, model = _read_poration(data["poration"], dimensional) if "poration" in data else (None, None)
     try:
-        return Physics(**values), dimensional
+        return Physics(**values, poration=model), dimensional, pores
     except ValueError as e:
         raise ConfigError(f"[physics] {e}") from None
 
 
-def _time_value(section: str, sec: dict, key: str, scales, lo=0.0, lo_open=True):
-    """sec[key] (units of t_c, or a multiple of t_m) or sec[key + '_us'] (microseconds); None if absent.
+def _read_poration(sec: dict, dimensional):
+    """(SI parameters, jaxves.Poration) of a [poration] section: poration.DEFAULTS with the keys
+    given (numbers in the unit of DEFAULTS, or quantity strings); (None, None) for enabled = false
+    (the values are checked all the same)."""
+    if dimensional is None:
+        raise ConfigError("[poration] needs a [dimensional] section: the pore model is dimensional "
+                          "(volts, seconds, pores per m^2; jaxves.Poration)")
+    for key in sec:
+        if key not in PORATION_KEYS:
+            raise ConfigError(f"[poration] unknown key {key!r} (valid keys: {', '.join(PORATION_KEYS)})")
+    enabled = sec.get("enabled", True)
+    if not isinstance(enabled, bool):
+        raise ConfigError(f"[poration] enabled = {_show(enabled)} must be true or false")
+    values = {key: value for key, (value, _, _) in poration.DEFAULTS.items()}
+    try:
+        values.update({key: quantities.to_si(f"[poration] {key}", value, _poration_unit(key))
+                       for key, value in sec.items() if key != "enabled"})
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    try:
+        model = poration.Poration(dimensional, **values)
+    except ValueError as e:  # 'Poration alpha = -1.0 is outside ...': the parameter is the key
+        raise ConfigError(f"[poration] {str(e).removeprefix('Poration ')}") from None
+    return (values, model) if enabled else (None, None)
 
-    scales: (t_m, t_c in seconds or None without a dimensional setup).
-    """
-    t_m, t_c = scales
+
+def _time_value(section: str, sec: dict, key: str, scales, lo=0.0, lo_open=True):
+    """sec[key] or sec[key + '_us'] (a number in microseconds) as a time in t_c (``_parse_time``;
+    a list element by element); None if absent."""
     us = key + "_us"
     if key in sec and us in sec:
         raise ConfigError(f"[{section}] give either {key} or {us}, not both")
-    if us in sec:
-        if t_c is None:
-            raise ConfigError(f"[{section}] {us} needs a [dimensional] section (microseconds are converted with t_c)")
-        value = sec[us]
-        if isinstance(value, list):
-            return [_check_number(f"[{section}] {us}[{i}]", v, lo, lo_open=lo_open) * 1e-6 / t_c
-                    for i, v in enumerate(value)]
-        return _check_number(f"[{section}] {us}", value, lo, lo_open=lo_open) * 1e-6 / t_c
-    if key not in sec:
+    given, unit = (us, "us") if us in sec else (key, None)
+    if given not in sec:
         return None
-    value = sec[key]
+    value = sec[given]
     if isinstance(value, list):
-        return [_parse_time(f"[{section}] {key}[{i}]", v, t_m, lo, lo_open) for i, v in enumerate(value)]
-    return _parse_time(f"[{section}] {key}", value, t_m, lo, lo_open)
+        return [_parse_time(f"[{section}] {given}[{i}]", v, scales, lo, lo_open, unit=unit)
+                for i, v in enumerate(value)]
+    return _parse_time(f"[{section}] {given}", value, scales, lo, lo_open, unit=unit)
+
+
+def _single_time(section: str, sec: dict, key: str, scales, lo=0.0, lo_open=True):
+    """``_time_value`` of a key that takes one time, not a list."""
+    value = _time_value(section, sec, key, scales, lo, lo_open)
+    if isinstance(value, list):
+        raise ConfigError(f"[{section}] {key} must be a single value, not a list")
+    return value
+
+
+def _number_list(label: str, value) -> list:
+    """A non-empty list of finite numbers."""
+    if not isinstance(value, list) or not value:
+        raise ConfigError(f"{label} = {_show(value)} must be a non-empty list of numbers")
+    return [_check_number(f"{label}[{i}]", v) for i, v in enumerate(value)]
 
 
 def _read_pulse(sec: dict, scales, dimensional=None, source: str = ""):
@@ -313,20 +379,16 @@ def _read_pulse(sec: dict, scales, dimensional=None, source: str = ""):
                               f"(valid keys: kind, {', '.join(sorted(valid))})")
     values = {}
     for key in allowed:
-        if key in _PULSE_TIMES:
+        if key == "times":
             v = _time_value("pulse", sec, key, scales, lo=0.0, lo_open=False)
-            if key == "times" and v is not None and not isinstance(v, list):
+            if v is not None and not isinstance(v, list):
                 raise ConfigError("[pulse] times must be a list such as [0, 5, 10]")
-            if key != "times" and isinstance(v, list):
-                raise ConfigError(f"[pulse] {key} must be a single value, not a list")
+        elif key in _PULSE_TIMES:
+            v = _single_time("pulse", sec, key, scales, lo=0.0, lo_open=False)
         elif key == "ratio":
             v = None if key not in sec else _check_number("[pulse] ratio", sec[key], 0.0)
         else:  # amplitudes
-            v = sec.get(key)
-            if v is not None:
-                if not isinstance(v, list) or not v:
-                    raise ConfigError(f"[pulse] amplitudes = {_show(v)} must be a non-empty list of numbers")
-                v = [_check_number(f"[pulse] amplitudes[{i}]", a) for i, a in enumerate(v)]
+            v = None if key not in sec else _number_list("[pulse] amplitudes", sec[key])
         if v is None and key != "rise_time":
             raise ConfigError(f"[pulse] {key} is required for kind = {kind!r}")
         if v is not None:
@@ -338,26 +400,26 @@ def _read_pulse(sec: dict, scales, dimensional=None, source: str = ""):
 
 
 def _read_waveform(kind: str, sec: dict, scales, dimensional, source: str):
-    """The drive of an ac, exponential or waveform [pulse] section: frequency in 1/t_c or
-    frequency_hz / frequency_khz, times in t_c (or t_m multiples) or *_us, a CSV file of columns
-    t (t_c) or t_s (seconds) and e (relative to E0) or E_V_per_m."""
+    """The drive of an ac, exponential or waveform [pulse] section: frequency in 1/t_c, in
+    frequency_hz / frequency_khz or as a quantity ('2 kHz'), times as in ``_parse_time``, a
+    recorded trace as a CSV file (``_read_trace``) or inline (times, and values in units of E0)."""
     required, optional = WAVEFORM_PARAMS[kind]
-    t_c = scales[1]
-    valid = set(required + optional) | {k + "_us" for k in ("width", "tau")} | {"frequency_hz", "frequency_khz"}
+    valid = set(required + optional) | {k + "_us" for k in ("width", "tau") if k in required + optional}
+    if kind == "ac":
+        valid |= set(FREQUENCY_KEYS)
     for key in sec:
-        if key not in valid or (key.startswith("frequency") and kind != "ac"):
-            raise ConfigError(f"[pulse] unknown key {key!r} for kind = {kind!r}")
+        if key not in valid:
+            raise ConfigError(f"[pulse] unknown key {key!r} for kind = {kind!r} "
+                              f"(valid keys: kind, {', '.join(sorted(valid))})")
     if kind == "waveform":
-        if "file" not in sec:
-            raise ConfigError("[pulse] file is required for kind = 'waveform' (a CSV file: t or t_s, e or E_V_per_m)")
-        return _read_trace(os.path.join(os.path.dirname(source or "."), str(sec["file"])), t_c, dimensional)
+        return _read_samples(sec, scales, dimensional, source)
     values = {k: _check_number(f"[pulse] {k}", sec[k]) for k in ("phase", "amplitude") if k in sec}
     for key in ("width", "tau"):
-        v = _time_value("pulse", sec, key, scales) if key in required + optional else None
+        v = _single_time("pulse", sec, key, scales) if key in required + optional else None
         if v is not None:
             values[key] = v
     if kind == "ac":
-        values["frequency"] = _frequency(sec, t_c)
+        values["frequency"] = _frequency(sec, scales[1])
     if kind == "exponential" and "tau" not in values:
         raise ConfigError("[pulse] tau (or tau_us) is required for kind = 'exponential'")
     try:
@@ -367,22 +429,55 @@ def _read_waveform(kind: str, sec: dict, scales, dimensional, source: str):
 
 
 def _frequency(sec: dict, t_c) -> float:
-    """The cyclic frequency in 1/t_c of an ac section (frequency, frequency_hz or frequency_khz)."""
-    given = [k for k in ("frequency", "frequency_hz", "frequency_khz") if k in sec]
+    """The cyclic frequency in 1/t_c of an ac section: one of FREQUENCY_KEYS, a number in its unit
+    or a quantity string ('2 kHz', converted with t_c)."""
+    given = [k for k in FREQUENCY_KEYS if k in sec]
     if len(given) != 1:
-        raise ConfigError("[pulse] give exactly one of frequency (1/t_c), frequency_hz, frequency_khz for kind = 'ac'")
+        raise ConfigError(f"[pulse] give exactly one of {', '.join(FREQUENCY_KEYS)} for kind = 'ac' "
+                          "(frequency: a number in 1/t_c or a quantity such as '2 kHz')")
     key = given[0]
-    value = _check_number(f"[pulse] {key}", sec[key], 0.0, lo_open=True)
-    if key == "frequency":
-        return value
+    label, value, unit = f"[pulse] {key}", sec[key], FREQUENCY_KEYS[key]
+    if unit is None and not isinstance(value, str):
+        return _check_number(label, value, 0.0, lo_open=True)
     if t_c is None:
-        raise ConfigError(f"[pulse] {key} needs a [dimensional] section (Hz are converted with t_c)")
-    return value * (1e3 if key == "frequency_khz" else 1.0) * t_c
+        shown = f"{label} = {value!r}" if isinstance(value, str) else label
+        raise ConfigError(f"{shown} needs a [dimensional] section (Hz are converted with t_c = a C_m / sigma_e)")
+    try:
+        f = quantities.to_si(label, value, unit or "Hz") * t_c
+    except ValueError as e:
+        raise ConfigError(str(e)) from None
+    if not f > 0:
+        raise ConfigError(f"{label} = {_show(value)} is outside the valid range (0, inf)")
+    return f
+
+
+def _read_samples(sec: dict, scales, dimensional, source: str):
+    """A recorded waveform: [pulse] file (a CSV file, ``_read_trace``) or its samples inline, times
+    (as ``_parse_time``) and values (units of E0)."""
+    inline = [k for k in ("times", "values") if k in sec]
+    if ("file" in sec) == bool(inline) or len(inline) == 1:
+        raise ConfigError("[pulse] kind = 'waveform' takes either file (a CSV file: t or t_s, e or E_V_per_m) "
+                          "or times and values (the samples inline)")
+    if "file" in sec:
+        if not isinstance(sec["file"], str):
+            raise ConfigError(f"[pulse] file = {_show(sec['file'])} must be a string (a path)")
+        path = os.path.join(os.path.dirname(source or "."), sec["file"])
+        times, values = _read_trace(path, scales[1], dimensional)
+    else:
+        path = None
+        times = _time_value("pulse", sec, "times", scales, lo=-math.inf)
+        if not isinstance(times, list):
+            raise ConfigError("[pulse] times must be a list such as [0, 5, 10]")
+        values = _number_list("[pulse] values", sec["values"])
+    try:
+        return pulses.waveform(np.atleast_1d(times), np.atleast_1d(values))
+    except ValueError as e:
+        raise ConfigError(f"[pulse] file {path!r}: {e}" if path else f"[pulse] {e}") from None
 
 
 def _read_trace(path: str, t_c, dimensional):
-    """A recorded waveform from a CSV file with a header: columns t (t_c) or t_s (s), and e (units of
-    E0) or E_V_per_m (needs [dimensional] E0)."""
+    """(times in t_c, values in E0) of a CSV file with a header: columns t (t_c) or t_s (s), and
+    e (units of E0) or E_V_per_m (needs [dimensional] E0)."""
     try:
         data = np.genfromtxt(path, delimiter=",", names=True)
     except OSError:
@@ -394,10 +489,7 @@ def _read_trace(path: str, t_c, dimensional):
         raise ConfigError(f"[pulse] file {path!r} is in SI units (t_s, E_V_per_m): add a [dimensional] section")
     times = data["t"] if "t" in names else data["t_s"] / t_c
     values = data["e"] if "e" in names else data["E_V_per_m"] / dimensional.E0
-    try:
-        return pulses.waveform(np.atleast_1d(times), np.atleast_1d(values))
-    except ValueError as e:
-        raise ConfigError(f"[pulse] file {path!r}: {e}") from None
+    return np.atleast_1d(times), np.atleast_1d(values)
 
 
 def _read_numerics(sec: dict) -> Numerics:
@@ -415,15 +507,12 @@ def _read_numerics(sec: dict) -> Numerics:
 
 def _read_run(run: dict, base, spec: RunSpec, scales) -> RunSpec:
     """Complete ``spec`` from the [run] section (times, initial shape, name) and the preset ``base``."""
-    t_end = _time_value("run", run, "t_end", scales)
+    t_end = _single_time("run", run, "t_end", scales)
     if t_end is None:
         if base is None:
             raise ConfigError("[run] t_end is required (or set [run] preset = NAME to start from a preset)")
         t_end = base.t_end
-    save_every = _time_value("run", run, "save_every", scales)
-    for key, value in (("t_end", t_end), ("save_every", save_every)):
-        if isinstance(value, list):
-            raise ConfigError(f"[run] {key} must be a single value, not a list")
+    save_every = _single_time("run", run, "save_every", scales)
     shape_times = _time_value("run", run, "shape_times", scales, lo=0.0, lo_open=False)
     if shape_times is not None and not isinstance(shape_times, list):
         raise ConfigError("[run] shape_times must be a list such as [0, 4.5, 10.5]")
@@ -443,9 +532,27 @@ def _read_run(run: dict, base, spec: RunSpec, scales) -> RunSpec:
     return spec
 
 
+def spec_from_result(path: str) -> RunSpec:
+    """The RunSpec of a data file written by ``jaxves run``: the configuration it stores in its
+    ``config_toml`` attribute (``spec_to_toml``)."""
+    _, info = _load_or_fail(path)
+    text = info["attrs"].get("config_toml")
+    if not text:
+        raise UsageError(f"{path} stores no configuration (attribute config_toml): only files written by 'jaxves run' "
+                         "can be rerun (a file saved from Python with jaxves.io.save cannot)")
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as e:
+        raise UsageError(f"{path}: its config_toml attribute is not valid TOML ({e})") from None
+    return spec_from_config(data, name=os.path.splitext(os.path.basename(path))[0], source=f"rerun of {path}")
+
+
 def resolve_target(target: str) -> RunSpec:
-    """RunSpec of a preset name or a TOML configuration file: a preset wins unless the target
-    is an existing file or ends with .toml (a folder named like a preset, e.g. --out up-2tm, does not shadow it)."""
+    """RunSpec of a preset name, a TOML configuration file or a data file (.nc) of an earlier run: a
+    preset wins unless the target is an existing file or ends with .toml or .nc (a folder named like a
+    preset, e.g. --out up-2tm, does not shadow it)."""
+    if target.lower().endswith(".nc"):
+        return spec_from_result(target)
     if os.path.isfile(target) or target.lower().endswith(".toml"):
         return load_config(target)
     try:
@@ -465,11 +572,11 @@ def apply_options(spec: RunSpec, args) -> RunSpec:
             spec.numerics = Numerics(**{**{key: getattr(spec.numerics, key) for key in NUMERICS_FIELDS}, **changes})
         except ValueError as e:
             raise UsageError(str(e)) from None
-    t_m = float(spec.physics.t_m)
+    scales = _scales(spec.physics, spec.dimensional)
     if args.t_end is not None:
-        spec.t_end = _parse_time("--t-end", _maybe_number(args.t_end), t_m, err=UsageError)
+        spec.t_end = _parse_time("--t-end", _maybe_number(args.t_end), scales, err=UsageError)
     if args.save_every is not None:
-        spec.save_every = _parse_time("--save-every", _maybe_number(args.save_every), t_m, err=UsageError)
+        spec.save_every = _parse_time("--save-every", _maybe_number(args.save_every), scales, err=UsageError)
     if args.name is not None:
         spec.name = _check_name("--name", args.name, err=UsageError)
     return spec
@@ -533,7 +640,7 @@ def summary(spec: RunSpec, result, wall: float) -> str:
             f"n = {num.n}, dt = {num.dt:g} ({num.scheme}, {result.metadata.get('field_model', 'resolved')} field model). ")
     if spec.dimensional is not None:
         d = spec.dimensional
-        text += (f"Dimensional setup: t_c = {d.t_c:.4g} s, E0 = {d.E0 / 1e5:.4g} kV/cm, "
+        text += (f"Dimensional setup: t_c = {d.t_c:.4g} s, E0 = {d.E0 / kv_per_cm(1.0):.4g} kV/cm, "
                  f"E0 a = {d.potential_scale:.4g} V. ")
     steps = len(np.asarray(result.t)) - 1
     text += f"Reached t = {t_reached:.4g} of {spec.t_end:g} in {wall:.1f} s wall time ({steps} steps). "
@@ -545,19 +652,153 @@ def summary(spec: RunSpec, result, wall: float) -> str:
         text += f" (pole-to-pole length / diameter {pr:.4f})"
     text += (f". Area drift max {a_max:.2g} % (final {a_end:.2g} %), volume drift max {v_max:.2g} % "
              f"(final {v_end:.2g} %).")
+    if spec.physics.poration is not None:
+        fraction = np.asarray(result.pore_fraction)
+        k = int(np.nanargmax(fraction))
+        text += (f" Peak pore fraction {fraction[k]:.3g} at t = {float(np.asarray(result.t)[k]):.4g} (resting "
+                 f"{float(spec.physics.poration.pore_area):.3g}).")
     if spec.expect:
         text += f" The seed reports: {spec.expect}."
     return text
 
 
 def _save_kwargs(spec: RunSpec):
-    attrs = {"start": spec.start, "branch": spec.branch, "source": spec.source, "name": spec.name}
+    """io.save's arguments for a run: the spec, and as attributes the initial shape, the shape times,
+    the resolved configuration (``config_toml``, which reruns it)."""
+    attrs = {"start": spec.start, "branch": spec.branch, "source": spec.source, "name": spec.name,
+             "config_toml": spec_to_toml(spec)}
     if spec.shape_times is not None:
         attrs["shape_times"] = [float(t) for t in spec.shape_times]
     if spec.expect:
         attrs["expect"] = spec.expect
     return dict(physics=spec.physics, numerics=spec.numerics, pulse=spec.pulse, preset=spec.preset,
                 dimensional=spec.dimensional, attrs=attrs)
+
+
+# --------------------------------------------------------------------------
+# the configuration as TOML text: stored in a run's data file (reruns), written by jaxves init
+# --------------------------------------------------------------------------
+def toml_value(value) -> str:
+    """One TOML value: a boolean, integer, float (the shortest text that reads back to the same
+    float, 'nan' and 'inf' included), string or list of them."""
+    if isinstance(value, (bool, np.bool_)):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return _float_text(float(value))
+    if isinstance(value, str):  # a TOML basic string: JSON's escapes are TOML's, but for DEL
+        return json.dumps(value, ensure_ascii=False).replace("\x7f", "\\u007f")
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(map(toml_value, value)) + "]"
+    raise TypeError(f"no TOML value for {type(value).__name__} {value!r}")
+
+
+def _float_text(x: float) -> str:
+    """The shorter of repr(x) and the shortest exact scientific form ('1e+09' for 1000000000.0)."""
+    if not math.isfinite(x):
+        return repr(x)
+    sci = next(t for t in (f"{x:.{p}e}" for p in range(17)) if float(t) == x)
+    return min(repr(x), sci, key=len)
+
+
+def toml_text(sections: dict, note=None) -> str:
+    """TOML text of {section: {key: value}}; ``note(section, key)`` (None: no notes) gives a
+    comment after each value, ``note(section, None)`` one above each section."""
+    lines = []
+    for section, values in sections.items():
+        if lines:
+            lines.append("")
+        if note is not None:
+            lines.append(f"# {note(section, None)}")
+        lines.append(f"[{section}]")
+        for key, value in values.items():
+            line = f"{key} = {toml_value(value)}"
+            lines.append(f"{line:<26}  # {note(section, key)}" if note is not None else line)
+    return "\n".join(lines) + "\n"
+
+
+def _dimensional_keys(setup, nu=0.9) -> dict:
+    """The [dimensional] section of a DimensionalSetup and a reduced volume (SI numbers)."""
+    return {"nu": nu, **{key: value for key, value in setup.to_dict().items() if value is not None}}
+
+
+def spec_to_toml(spec: RunSpec, notes: bool = False) -> str:
+    """TOML text from which ``spec_from_config`` builds a RunSpec equal to ``spec`` (every value
+    given, floats exactly): ``jaxves run`` stores it in the data file (``jaxves run FILE.nc`` reruns
+    it), ``jaxves init`` writes it with notes. ValueError for a field no [pulse] section describes."""
+    if spec.dimensional is None:
+        sections = {"physics": {key: float(getattr(spec.physics, key)) for key in PHYSICS_FIELDS}}
+    else:
+        sections = {"dimensional": _dimensional_keys(spec.dimensional, float(spec.physics.nu))}
+        if spec.poration is not None:
+            sections["poration"] = {"enabled": True, **spec.poration}
+    sections["pulse"] = pulse_section(spec.pulse, _scales(spec.physics, spec.dimensional))
+    sections["numerics"] = {key: getattr(spec.numerics, key) for key in NUMERICS_FIELDS}
+    run = {"preset": spec.preset, "name": spec.name, "t_end": spec.t_end, "save_every": spec.save_every,
+           "shape_times": None if spec.shape_times is None else list(spec.shape_times), "start": spec.start,
+           "branch": spec.branch}
+    sections["run"] = {key: value for key, value in run.items() if value is not None}
+    return toml_text(sections, _note if notes else None)
+
+
+def pulse_section(pulse, scales) -> dict:
+    """The [pulse] keys (times in t_c) that ``_read_pulse`` builds ``pulse`` from: a pulse of
+    ``jaxves.pulses``, or an ac, exponential or recorded-waveform drive; ValueError for another drive."""
+    keys = _drive_keys(pulse) if isinstance(pulse, waveforms.Drive) else _pulse_keys(pulse)
+    try:
+        same = bool(eqx.tree_equal(_read_pulse(keys, scales), pulse))
+    except ConfigError:
+        same = False
+    if not same:
+        raise ValueError(f"the field {pulse.describe()} has no [pulse] section (a [pulse] kind is one pulse "
+                         f"of jaxves.pulses: {', '.join(PULSE_PARAMS)}, or pulses.ac, pulses.exponential, "
+                         "pulses.waveform)")
+    return keys
+
+
+def _pulse_keys(pulse) -> dict:
+    s, lv = (np.asarray(x, dtype=float).tolist() for x in (pulse.switch_times, pulse.levels))
+    keys = {"unipolar": lambda: {"width": s[0]},
+            "bipolar": lambda: {"d1": s[0], "d2": _width(s[0], s[1])},
+            "two_step": lambda: {"width1": s[0], "width2": _width(s[0], s[1]), "ratio": lv[1] ** 2},
+            "schedule": lambda: {"times": [0.0, *s], "amplitudes": lv}}.get(pulse.kind, dict)
+    return {"kind": pulse.kind, **keys(), "rise_time": pulse.rise_time}
+
+
+def _width(start: float, end: float) -> float:
+    """w with start + w == end in floating point (end - start can miss it by an ulp)."""
+    w = end - start
+    for _ in range(4):
+        if start + w == end:
+            break
+        w = float(np.nextafter(w, math.inf if start + w < end else -math.inf))
+    return w
+
+
+def _drive_keys(drive) -> dict:
+    """The [pulse] keys of a product of a carrier (sine, decay or samples), an envelope pulse and
+    a constant (``waveforms.to_spec``); no kind for any other drive."""
+    def factors(spec):
+        return factors(spec["a"]) + factors(spec["b"]) if spec.get("op") == "*" else [spec]
+
+    parts = {}
+    for spec in factors(waveforms.to_spec(drive)):
+        name = next(iter(spec)) if len(spec) == 1 else "sum"
+        parts.setdefault(name, []).append(spec.get(name))
+    keys = {}
+    carriers = {"sine": lambda f: {"kind": "ac", "frequency": f["frequency"], "phase": f["phase"]},
+                "decay": lambda f: {"kind": "exponential", "tau": f["tau"]},
+                "sampled": lambda f: {"kind": "waveform", "times": f["times"], "values": f["values"]}}
+    for name, carrier in carriers.items():
+        for fields in parts.get(name, ()):
+            keys.update(carrier(fields))
+    for envelope in parts.get("pulse", ()):
+        if envelope["kind"] == "unipolar":
+            keys["width"] = envelope["switch_times"][0]
+    for constant in parts.get("constant", ()):
+        keys["amplitude"] = constant["c"]
+    return keys
 
 
 # --------------------------------------------------------------------------
@@ -590,11 +831,45 @@ def cmd_presets(args) -> int:
     return 0
 
 
+#: the checkpoint of a run next to its data file (``jaxves.checkpoint``; removed when the run ends)
+CHECKPOINT_SUFFIX = ".checkpoint.npz"
+
+
+def resumable(folder: str) -> tuple:
+    """(RunSpec, data file) of the interrupted run in ``folder``: its one checkpoint NAME.checkpoint.npz and
+    the partial data file NAME.nc, whose stored configuration gives the spec."""
+    try:
+        names = sorted(f[: -len(CHECKPOINT_SUFFIX)] for f in os.listdir(folder) if f.endswith(CHECKPOINT_SUFFIX))
+    except OSError as e:
+        raise UsageError(f"--resume {folder!r}: cannot read the folder ({e.strerror})") from None
+    if len(names) != 1:
+        found = f"several ({', '.join(names)})" if names else "none"
+        raise UsageError(f"--resume {folder!r}: needs exactly one interrupted run (a NAME{CHECKPOINT_SUFFIX} "
+                         f"file), found {found}")
+    nc = os.path.join(folder, names[0] + ".nc")
+    if not os.path.isfile(nc):
+        raise UsageError(f"--resume {folder!r}: the checkpoint has no data file {nc} (it holds the configuration)")
+    return spec_from_result(nc), nc
+
+
 def cmd_run(args) -> int:
-    spec = apply_options(resolve_target(args.target), args)
-    nc = os.path.join(args.out, spec.name + ".nc")
-    if os.path.exists(nc) and not args.overwrite:
-        raise UsageError(f"{nc} exists; pass --overwrite to replace it (or --name / --out for another file)")
+    if (args.target is None) == (args.resume is None):
+        raise UsageError("give a preset, a config file or a data file to run, or --resume DIR, one of them")
+    if args.resume is not None:
+        changed = [key for key in ("n", "dt", "scheme", "t_end", "save_every", "name", "out")
+                   if getattr(args, key, None) is not None]
+        if changed:
+            raise UsageError(f"--resume continues the run as it was started: drop {', '.join('--' + k.replace('_', '-') for k in changed)}")
+        spec, nc = resumable(args.resume)
+        args.out = args.resume
+    else:
+        if args.out is None:
+            raise UsageError("--out DIR is required")
+        spec = apply_options(resolve_target(args.target), args)
+        nc = os.path.join(args.out, spec.name + ".nc")
+        if os.path.exists(nc) and not args.overwrite:
+            raise UsageError(f"{nc} exists; pass --overwrite to replace it (or --name / --out for another file)")
+    checkpoint = os.path.join(args.out, spec.name + CHECKPOINT_SUFFIX)
     if spec.save_every is None:
         keys = list(spec.shape_times or ()) + [t for t, _ in spec.pulse.marks(spec.t_end)]
         spec.save_every = auto_save_every(spec.t_end, spec.numerics.dt, keys)
@@ -606,8 +881,10 @@ def cmd_run(args) -> int:
         os.makedirs(args.out, exist_ok=True)
     except OSError as e:
         raise UsageError(f"--out {args.out!r}: cannot create the folder ({e.strerror})") from None
-    if os.path.exists(nc):
-        os.unlink(nc)  # a stale file from an earlier run would pass for this one's if interrupted early
+    if args.resume is None:  # a stale file from an earlier run would pass for this one's if interrupted early
+        for stale in (nc, checkpoint):
+            if os.path.exists(stale):
+                os.unlink(stale)
     frames = math.ceil(spec.t_end / spec.save_every)
     frames_per_chunk = max(1, min(25, math.ceil(frames / 10)))
     err = sys.stderr
@@ -628,12 +905,12 @@ def cmd_run(args) -> int:
             warnings.simplefilter("ignore")  # a failure is reported in the summary instead
             result = driver.simulate(shape, spec.physics, spec.pulse, spec.t_end, spec.numerics, spec.save_every,
                                      throw=False, progress=progress, frames_per_chunk=frames_per_chunk,
-                                     on_chunk=on_chunk)
+                                     on_chunk=on_chunk, checkpoint=checkpoint)
     except KeyboardInterrupt:
         progress.close()
         if saved:
             print(f"interrupted at t = {saved['t']:.4g} of {spec.t_end:g}: {nc} holds the run up to there "
-                  f"(draw it with: jaxves plot {nc})", file=err)
+                  f"(draw it with: jaxves plot {nc}; continue it with: jaxves run --resume {args.out})", file=err)
         else:
             print("interrupted before the first chunk finished: no data file was written", file=err)
         return 130
@@ -657,6 +934,65 @@ def cmd_run(args) -> int:
     print(summary(spec, result, wall))
     print("Files: " + ", ".join(files))
     return rc
+
+
+#: the scenes of jaxves init: name -> (what it shows, the configuration it writes out in full)
+SCENES = {
+    "up": ("UP(2 t_m), a unipolar pulse at beta = 2: prolate-oblate-prolate-oblate (the seed's preset up-2tm)",
+           {"run": {"preset": "up-2tm"}}),
+    "dc": ("a DC field at beta = 2, above the critical strength: prolate-oblate-prolate (preset dc-beta2)",
+           {"run": {"preset": "dc-beta2"}}),
+    "bp": ("BP(t_m, t_m), a bipolar pulse at beta = 2: final oblate (preset bp-tm)", {"run": {"preset": "bp-tm"}}),
+    "two-step": ("a two-step pulse, beta 2 until t = 17 then 0.7 until t = 21: final prolate (preset two-step-late)",
+                 {"run": {"preset": "two-step-late"}}),
+    "ac": ("a burst of an AC field: frequency 0.2 / t_c (period 5 t_c, below the charging rate 1 / t_m) for 20 t_c",
+           {"pulse": {"kind": "ac", "frequency": 0.2, "width": 20.0}, "numerics": {"n": 24, "dt": 0.05},
+            "run": {"t_end": 40.0}}),
+    "exponential": ("a capacitor discharge e(t) = exp(-t / 5) at beta = 2.5",
+                    {"physics": {"beta": 2.5}, "pulse": {"kind": "exponential", "tau": 5.0},
+                     "numerics": {"n": 24, "dt": 0.05}, "run": {"t_end": 30.0}}),
+    "waveform": ("a recorded field trace, its samples inline (times in t_c, field in E0): a pulse with slow edges",
+                 {"pulse": {"kind": "waveform", "times": [0.0, 0.5, 1.0, 10.0, 10.5, 11.0],
+                            "values": [0.0, 0.8, 1.0, 1.0, 0.2, 0.0]},
+                  "numerics": {"n": 24, "dt": 0.05}, "run": {"t_end": 20.0}}),
+    "poration": ("electroporation of a giant vesicle (a = 10 um, sigma_e = 1e-4 S/m) by a 10.5 ms pulse of "
+                 "1 kV/cm (docs/poration.md)",
+                 {"dimensional": _dimensional_keys(seed_typical(sigma_e=1e-4, E0=kv_per_cm(1.0))
+                                                   .replace(kappa_b=1e-17)),
+                  "poration": {"enabled": True}, "pulse": {"kind": "unipolar", "width": 10.5},
+                  "numerics": {"n": 24, "dt": 0.01}, "run": {"t_end": 14.0}}),
+    "lab": ("BP(t_m, t_m) in laboratory units: the seed's typical experiment with kappa_b = 1e-18 J and "
+            "0.168 kV/cm (chi = 0.01, beta = 1.999, t_c = 10 ms)",
+            {"dimensional": _dimensional_keys(seed_typical(E0=kv_per_cm(0.168)).replace(kappa_b=1e-18)),
+             "run": {"preset": "bp-tm"}}),
+}
+
+
+def init_text(scene: str, path: str) -> str:
+    """The commented configuration ``jaxves init --scene SCENE PATH`` writes (the scene in full)."""
+    description, data = SCENES[scene]
+    spec = spec_from_config(data, name=_check_name("FILE", os.path.splitext(os.path.basename(path))[0],
+                                                   err=UsageError))
+    header = (f"# {description}\n"
+              f"# Written by 'jaxves init --scene {scene}'; run it with: jaxves run {path} --out runs\n"
+              f"# Times are in t_c = a C_m / sigma_e, or multiples of t_m ('0.5 t_m'), or with [dimensional]\n"
+              f"# quantities ('100 us'); every key: docs/cli.md.\n\n")
+    return header + spec_to_toml(spec, notes=True)
+
+
+def cmd_init(args) -> int:
+    """``jaxves init``: write a commented starting configuration (refuses to replace a file unless --overwrite)."""
+    path = args.file or f"{args.scene}.toml"
+    text = init_text(args.scene, path)
+    try:
+        with open(path, "w" if args.overwrite else "x", encoding="utf-8") as f:
+            f.write(text)
+    except FileExistsError:
+        raise UsageError(f"{path} exists; pass --overwrite to replace it") from None
+    except OSError as e:
+        raise UsageError(f"cannot write {path!r} ({e.strerror or e})") from None
+    print(f"wrote {path}: {SCENES[args.scene][0]}; run it with: jaxves run {path} --out runs")
+    return 0
 
 
 def _load_or_fail(path):
@@ -769,14 +1105,93 @@ def cmd_sweep(args) -> int:
 
 _SWEEP_PHYSICS = ("nu", "chi", "sigma_r", "lam")
 _SWEEP_NUMERICS = ("n", "dt", "scheme", "switch_start", "switch_window")
+#: what each Physics and Numerics field is (option help, the notes of jaxves init; jaxves.config has the details)
 _FIELD_HELP = {
+    "nu": "reduced volume 3 sqrt(4 pi) V / A^(3/2)",
+    "chi": "bending rigidity C_m kappa_b / (sigma_e mu_e a^2)",
+    "beta": "field strength a C_m eps_e eps0 E0^2 / (sigma_e mu_e)",
+    "sigma_r": "conductivity ratio sigma_i / sigma_e",
+    "lam": "viscosity ratio mu_i / mu_e",
+    "eps_r": "permittivity ratio eps_i / eps_e",
+    "conductance": "membrane conductance g (d phi_m/dt = E_n - g phi_m)",
     "n": f"intervals of the generating curve (a multiple of {N_MULTIPLE})",
     "dt": "time step (units of t_c)",
     "scheme": "time-stepping scheme",
+    "panel_order": "Gauss-Legendre points per quadrature panel",
+    "nodes_per_panel": "node intervals per quadrature panel",
+    "reparametrize": "relabel the nodes to equal arclength when their spacing gets uneven",
+    "reparametrize_threshold": "relative unevenness of the spacing that relabels",
+    "filter_strength": "exponential filter of the shape each step (0: none)",
+    "max_area_drift": "relative area drift that stops a run as unstable",
+    "max_volume_drift": "relative volume drift that stops a run as unstable",
     "switch_start": "first step after every switch of the field, as a fraction of dt (graded up to dt; 0: none)",
     "switch_window": "time over which the graded steps after a switch grow to dt (0: equal steps)",
-    "nu": "reduced volume", "chi": "bending rigidity", "sigma_r": "conductivity ratio", "lam": "viscosity ratio",
+    "symmetry": "mirror-symmetric fast path for up-down symmetric shapes",
+    "steps_per_scale": "steps per period, decay time or sample spacing of a smooth waveform",
+    "field_model": "resolved field, period-averaged AC field, or auto (averaged where its error bound allows)",
+    "field_tolerance": "aspect-ratio error the auto field model accepts from the averaged model",
 }
+_DIMENSIONAL_HELP = {
+    "nu": "reduced volume", "a": "equivalent radius (3 V / 4 pi)^(1/3)", "mu_e": "outer viscosity",
+    "mu_i": "inner viscosity (default mu_e)", "sigma_e": "outer conductivity", "sigma_i": "inner conductivity",
+    "eps_e": "outer relative permittivity", "eps_i": "inner relative permittivity",
+    "C_m": "membrane capacitance", "kappa_b": "bending modulus", "E0": "field amplitude",
+}
+_TIME = "t_c, a multiple of t_m, or with [dimensional] a time such as '5 ms'"
+_KEY_HELP = {
+    ("dimensional", None): "the experiment in SI units (a number) or quantity strings ('10 um'); "
+                           "beta, chi, sigma_r, lam, eps_r follow",
+    ("physics", None): "the dimensionless groups of the seed model",
+    ("poration", None): "the asymptotic pore model (jaxves.Poration, docs/poration.md): SI numbers or quantity strings",
+    ("poration", "enabled"): "false: no pores",
+    ("poration", "pore_conductivity"): f"conductivity inside a pore [{UNITS['sigma_e']}] "
+                                       "(default: the log mean of sigma_i and sigma_e)",
+    ("pulse", None): "the applied field e(t) E0",
+    ("pulse", "kind"): " | ".join((*PULSE_PARAMS, *WAVEFORM_PARAMS)),
+    ("pulse", "width"): f"pulse width ({_TIME})",
+    ("pulse", "d1"): f"positive part ({_TIME})",
+    ("pulse", "d2"): f"reversed part ({_TIME})",
+    ("pulse", "width1"): f"first, full step ({_TIME})",
+    ("pulse", "width2"): f"second step ({_TIME})",
+    ("pulse", "ratio"): "beta2 / beta1 of the second step",
+    ("pulse", "times"): f"the times from 0 ({_TIME})",
+    ("pulse", "amplitudes"): "field levels in units of E0, one per interval",
+    ("pulse", "rise_time"): f"linear ramp at each switch ({_TIME})",
+    ("pulse", "frequency"): "cyclic frequency in 1/t_c, or with [dimensional] '2 kHz'",
+    ("pulse", "phase"): "phase of the sine (rad)",
+    ("pulse", "amplitude"): "peak field in units of E0",
+    ("pulse", "tau"): f"decay time ({_TIME})",
+    ("pulse", "values"): "the field at those times in units of E0",
+    ("numerics", None): "discretisation and time stepping (every field of jaxves.Numerics)",
+    ("run", None): "times, initial shape and name of the run",
+    ("run", "preset"): "the seed's case this starts from (jaxves presets)",
+    ("run", "name"): "base name of the output files",
+    ("run", "t_end"): f"end time ({_TIME})",
+    ("run", "save_every"): "time between saved frames",
+    ("run", "shape_times"): "times of the shape, TMP and stress figures",
+    ("run", "start"): " | ".join(shapes.STARTS),
+    ("run", "branch"): " | ".join(shapes.BRANCHES),
+}
+
+
+def _field_note(key: str) -> str:
+    """What a Physics or Numerics field is and its valid values."""
+    if key in CHOICES:
+        return f"{_FIELD_HELP[key]}: {' | '.join(map(str, CHOICES[key]))}"
+    if FIELD_TYPES[key] is bool:
+        return f"{_FIELD_HELP[key]}: true or false"
+    return f"{_FIELD_HELP[key]}, in {format_interval(*RANGES[key])}"
+
+
+def _note(section: str, key: str | None) -> str:
+    """The comment jaxves init writes after a key (key None: above the section)."""
+    if key is not None and section in ("physics", "numerics"):
+        return _field_note(key)
+    if key is not None and section == "dimensional":
+        return f"{_DIMENSIONAL_HELP[key]} [{UNITS.get(key, '1')}]"
+    if section == "poration" and key in poration.DEFAULTS:
+        return f"{poration.DEFAULTS[key][2]} [{poration.DEFAULTS[key][1]}]"
+    return _KEY_HELP[section, key]
 
 
 def _field_option(parser, key, default=None):
@@ -786,7 +1201,7 @@ def _field_option(parser, key, default=None):
         text = _FIELD_HELP[key]
     else:
         kind = dict(type=FIELD_TYPES[key])
-        text = f"{_FIELD_HELP[key]}, in {format_interval(*RANGES[key])}"
+        text = _field_note(key)
     if default is not None:
         text += f" (default {default})"
     parser.add_argument("--" + key.replace("_", "-"), dest=key, default=default, help=text, **kind)
@@ -800,11 +1215,20 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     p = sub.add_parser("presets", help="list the seed paper's cases and their parameters")
     p.add_argument("-v", "--verbose", action="store_true", help="also print each description and shape times")
+    p = sub.add_parser("init", help="write a commented starting configuration (a TOML file) of a scene",
+                       description="Write a commented TOML configuration that 'jaxves run' runs as it is.")
+    p.add_argument("file", nargs="?", metavar="FILE.toml", help="the file to write (default: SCENE.toml)")
+    p.add_argument("--scene", choices=tuple(SCENES), default="up",
+                   help="; ".join(f"{name}: {text}" for name, (text, _) in SCENES.items()) + " (default up)")
+    p.add_argument("--overwrite", action="store_true", help="replace FILE if it exists (default: refuse)")
     p = sub.add_parser("run", help="run a preset or a TOML configuration; write data, figures and animation",
                        description="Run a preset or a TOML configuration; write DIR/NAME.nc, the figures "
                                    "NAME_shapes.png, _aspect_ratio.png, _tmp.png, _stresses.png and NAME_shapes.gif.")
-    p.add_argument("target", metavar="PRESET_OR_CONFIG", help="a preset name (see 'jaxves presets') or a .toml file")
-    p.add_argument("--out", required=True, metavar="DIR", help="output folder (created if needed)")
+    p.add_argument("target", metavar="PRESET_OR_CONFIG", nargs="?",
+                   help="a preset name (see 'jaxves presets'), a .toml file, or the .nc file of a run to rerun")
+    p.add_argument("--out", metavar="DIR", help="output folder (created if needed; required unless --resume)")
+    p.add_argument("--resume", metavar="DIR", help="continue the interrupted run in DIR from its checkpoint "
+                                                   "(bitwise identical to an uninterrupted run)")
     for key in ("n", "dt", "scheme"):
         _field_option(p, key)
     p.add_argument("--t-end", dest="t_end", metavar="T", help="end time (number, or a multiple of t_m like '2 t_m')")
@@ -873,7 +1297,7 @@ def main(argv=None) -> int:
     if args.command is None:
         parser.print_help(sys.stderr)
         return 2
-    commands = {"presets": cmd_presets, "run": cmd_run, "plot": cmd_plot, "compare": cmd_compare,
+    commands = {"presets": cmd_presets, "init": cmd_init, "run": cmd_run, "plot": cmd_plot, "compare": cmd_compare,
                 "sweep": cmd_sweep}
     try:
         return commands[args.command](args)

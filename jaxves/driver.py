@@ -141,7 +141,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         metadata["poration"] = dict(resting_density=physics.poration.resting_density, volts=physics.poration.volts)
     record = Record(scalars0, np.asarray(fields0), float(level0), metadata)
     bar = ProgressBar(t_end) if progress is True else progress
-    key = checkpoints.fingerprint(shape, physics, repr(numerics), dts, levels, restarts, times,
+    key = checkpoints.fingerprint(shape, physics, checkpoints.settings(numerics), dts, levels, restarts, times,
                                   (steps_per_chunk, frames_per_chunk)) if checkpoint is not None else ""
     first = 0
     if checkpoint is not None and os.path.exists(checkpoint):

@@ -212,47 +212,44 @@ class Stepper(eqx.Module):
 
     def _charge(self, frozen, geo, layers, phi_hat, pores_hat, level, gamma, dt):
         """Steps 1-2: implicit charging and the Maxwell tractions on the frozen shape, and ln(N/N0)
-        (physics.poration). One of three branches (lax.switch): the field off and the membrane
-        discharged (phi_m stays 0, no electric stress, the pores reseal); the charging at the resting
-        conductance (no poration, or pores whose conductance is still below
-        poration.COUPLING_FLOOR: only their density is updated); the charging coupled with the pores
-        (``_porating_charge``)."""
+        (physics.poration). Either the field is off and the membrane discharged (phi_m stays 0, no
+        electric stress, the pores reseal), or the membrane charges: at its resting conductance, and
+        with poration coupled to the pores (``_porating_charge``)."""
         physics, rule, poration = self.physics, self.rule, self.physics.poration
 
-        def charging(coupled):
-            def branch(_):
-                op = electric.operator(frozen, physics, rule, geo, layers)
-                if coupled:
-                    phi, phi_in, flux = self._porating_charge(op, phi_hat, pores_hat, level, gamma, dt)
-                else:
-                    phi, phi_in, flux = op.implicit_charge(phi_hat, level, gamma, dt, physics.conductance)
-                est = electric.fields(frozen, phi, level, physics, op, geo, solution=(phi_in, flux))
-                return phi, est.tau_n, est.tau_t, self._log_pores(pores_hat, phi, gamma, dt)
-            return branch
+        def charging(_):
+            op = electric.operator(frozen, physics, rule, geo, layers)
+            resting = op.implicit_charge(phi_hat, level, gamma, dt, physics.conductance)
+            phi, phi_in, flux = resting if poration is None else self._porating_charge(
+                op, resting, phi_hat, pores_hat, level, gamma, dt)
+            est = electric.fields(frozen, phi, level, physics, op, geo, solution=(phi_in, flux))
+            return phi, est.tau_n, est.tau_t, self._log_pores(pores_hat, phi, gamma, dt)
 
         def discharged(_):
             zero = jnp.zeros_like(phi_hat)
             return zero, zero, zero, self._log_pores(pores_hat, zero, gamma, dt)
 
         field_free = (level == 0.0) & (jnp.max(jnp.abs(phi_hat)) == 0.0)
-        if poration is None:
-            return jax.lax.cond(field_free, discharged, charging(False), None)
-        index = jnp.where(field_free, 0, jnp.where(poration.is_coupled(pores_hat), 2, 1))
-        return jax.lax.switch(index, [discharged, charging(False), charging(True)], None)
+        return jax.lax.cond(field_free, discharged, charging, None)
 
     def _log_pores(self, pores_hat, phi, gamma, dt):
         """ln(N/N0) after the step at TMP phi (zeros without poration)."""
         poration = self.physics.poration
         return jnp.zeros_like(phi) if poration is None else jnp.log(poration.implicit_density(pores_hat, gamma, dt, phi))
 
-    def _porating_charge(self, op, phi_hat, pores_hat, level, gamma, dt):
+    def _porating_charge(self, op, resting, phi_hat, pores_hat, level, gamma, dt):
         """(phi_m, phi_i, q) of the charging coupled with the pore density N (``jaxves.poration``):
         gamma phi - phi_hat = dt (E_n,out(phi) - g(N(phi)) phi), N(phi) the BDF pore update at TMP phi.
-        PORATION_NEWTON Newton iterations on phi from the solve at the resting conductance (the pores'
-        conductance linearised node by node: g + phi dg/dphi on the diagonal)."""
+        PORATION_NEWTON Newton iterations on phi from the solve at the resting conductance ``resting``
+        (the pores' conductance linearised node by node: g + phi dg/dphi on the diagonal), each taken
+        only where the pores conduct more than poration.COUPLING_FLOOR (else the resting solve stands,
+        as without poration). The test sits inside the static loop: a conditional around the whole
+        loop made every step 30 % slower on the CPU backend even when not taken, the test inside
+        costs nothing measurable (benchmarks/poration.py, section 3)."""
         poration, g_rest = self.physics.poration, self.physics.conductance
+        coupled = poration.is_coupled(pores_hat)
 
-        def newton(_, solution):
+        def newton(solution):
             phi = solution[0]
             n_new, slope = jax.jvp(lambda v: poration.implicit_density(pores_hat, gamma, dt, v), (phi,),
                                    (jnp.ones_like(phi),))
@@ -260,8 +257,8 @@ class Stepper(eqx.Module):
             return op.implicit_charge(phi_hat + dt * dg * phi**2, level, gamma, dt,
                                       g_rest + poration.conductance(n_new) + dg * phi)
 
-        resting = op.implicit_charge(phi_hat, level, gamma, dt, g_rest)
-        return jax.lax.fori_loop(0, PORATION_NEWTON, newton, resting)
+        return jax.lax.fori_loop(0, PORATION_NEWTON,
+                                 lambda _, solution: jax.lax.cond(coupled, newton, lambda s: s, solution), resting)
 
     def _averaged(self, frozen, geo, layers, level):
         """Steps 1-2 of the period-averaged model (numerics.field_model = 'averaged'): the

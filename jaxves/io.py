@@ -25,7 +25,7 @@ coordinates t_si and frame_t_si [s] (standard_name 'time', axis 'T'), tmp_pole_s
 and tau_t_si [Pa], energy_si [J], pore_conductance_si [S], pore_current_si [A].
 With poration: pore_density (frame_t, node) [m-2].
 
-Global attributes: format, Conventions, jaxves_version, created (ISO 8601, UTC), title,
+Global attributes: format, Conventions, jaxves_version, jax_version, created (ISO 8601, UTC), title,
 preset, physics_<name> for each scalar Physics field, poration (JSON of the
 dimensionless jaxves.Poration parameters, '' without poration), numerics_<name> for each
 Numerics field, pulse (its ``describe()``), pulse_kind, pulse_switch_times,
@@ -66,6 +66,7 @@ import datetime
 import json
 import os
 
+import jax
 import numpy as np
 import pandas as pd
 import xarray as xr
@@ -210,6 +211,7 @@ def to_dataset(result, *, physics, numerics, pulse, preset=None, dimensional=Non
         "Conventions": CONVENTIONS,
         "title": f"jaxves simulation{': ' + preset_name if preset_name else ''} ({pulse.describe()})",
         "jaxves_version": __version__,
+        "jax_version": jax.__version__,
         "created": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
         "preset": preset_name or "",
     }
@@ -310,13 +312,14 @@ def from_dataset(ds):
     if dim:
         fields = {f.name for f in dataclasses.fields(DimensionalSetup)}
         dimensional = DimensionalSetup(**{k: v for k, v in dim.items() if k in fields})
-    standard = {"format", "Conventions", "title", "jaxves_version", "created", "preset", "pulse", "pulse_kind", "pulse_spec",
-                "pulse_switch_times", "pulse_levels", "pulse_rise_time", "t_end", "t_reached", "complete",
+    standard = {"format", "Conventions", "title", "jaxves_version", "jax_version", "created", "preset", "pulse",
+                "pulse_kind", "pulse_spec", "pulse_switch_times", "pulse_levels", "pulse_rise_time", "t_end", "t_reached", "complete",
                 "status", "fail_time", "message", "sequence", "final_shape_kind", "result_metadata", "poration"}
     extra = {k: _get(a, k) for k in a
              if k not in standard and not k.startswith(("physics_", "numerics_", "dimensional_"))}
     info = dict(
         format=fmt, title=str(a.get("title", "")), version=str(a.get("jaxves_version", "")),
+        jax_version=str(a.get("jax_version", "")),
         created=str(a.get("created", "")), preset=str(a.get("preset", "")) or None,
         physics=physics, numerics=numerics, pulse=pulse, pulse_description=str(a["pulse"]),
         t_end=float(_get(a, "t_end")), t_reached=float(_get(a, "t_reached")),
@@ -331,7 +334,7 @@ def load(path):
     """Read a file written by :func:`save`.
 
     Returns (result, info): the Result exactly as it was saved (same arrays,
-    status, message and metadata) and a dict with keys format, title, version,
+    status, message and metadata) and a dict with keys format, title, version, jax_version,
     created, preset (name or None), physics (dict of Physics fields), numerics
     (dict of Numerics fields), pulse (a jaxves.pulses.Pulse), pulse_description,
     t_end, t_reached, complete (the run reached t_end without failure), status,

@@ -14,10 +14,11 @@ Dimensionless groups
 * sigma_r = sigma_i / sigma_e, lam = mu_i / mu_e, eps_r = eps_i / eps_e
 * t_m = 1/2 + 1/sigma_r (charging time of a spherical capacitor, in t_c)
 
-All inputs are SI: a [m], mu [Pa s], sigma [S/m], eps relative permittivities
+All inputs are SI (``UNITS``): a [m], mu [Pa s], sigma [S/m], eps relative permittivities
 (dimensionless, e.g. 80 for water), C_m [F/m^2], kappa_b [J], E0 [V/m].
 Use :func:`kv_per_cm`, :func:`microseconds`, :func:`micrometers` for the usual
-laboratory units.
+laboratory units, or ``DimensionalSetup.from_dict`` with quantity strings ('10 um',
+'0.168 kV/cm'; ``jaxves.quantities``).
 """
 from __future__ import annotations
 
@@ -25,8 +26,13 @@ import dataclasses
 import math
 from typing import Any, Mapping
 
+from .quantities import to_si
+
 __all__ = [
     "EPS0",
+    "UNITS",
+    "ALIASES",
+    "RATIOS",
     "DimensionalSetup",
     "kv_per_cm",
     "microseconds",
@@ -61,21 +67,24 @@ def micrometers(x):
 
 _REQUIRED = ("a", "mu_e", "sigma_e", "sigma_i", "eps_e", "eps_i", "C_m", "kappa_b", "E0")
 
-# Accepted alternative keys for from_dict: key -> (field, factor to SI)
-_ALIASES = {
-    "a_m": ("a", 1.0),
-    "a_um": ("a", 1.0e-6),
-    "mu_e_Pa_s": ("mu_e", 1.0),
-    "mu_i_Pa_s": ("mu_i", 1.0),
-    "sigma_e_S_per_m": ("sigma_e", 1.0),
-    "sigma_i_S_per_m": ("sigma_i", 1.0),
-    "kappa_b_J": ("kappa_b", 1.0),
-    "C_m_F_per_m2": ("C_m", 1.0),
-    "E0_V_per_m": ("E0", 1.0),
-    "E0_kV_per_cm": ("E0", 1.0e5),
+#: SI unit of every field (a number under the field's name is in it; ``jaxves.quantities``)
+UNITS = {"a": "m", "mu_e": "Pa*s", "mu_i": "Pa*s", "sigma_e": "S/m", "sigma_i": "S/m", "eps_e": "1", "eps_i": "1",
+         "C_m": "F/m^2", "kappa_b": "J", "E0": "V/m"}
+#: alternative keys for from_dict: key -> (field, unit of a number under the key)
+ALIASES = {
+    "a_m": ("a", "m"),
+    "a_um": ("a", "um"),
+    "mu_e_Pa_s": ("mu_e", "Pa*s"),
+    "mu_i_Pa_s": ("mu_i", "Pa*s"),
+    "sigma_e_S_per_m": ("sigma_e", "S/m"),
+    "sigma_i_S_per_m": ("sigma_i", "S/m"),
+    "kappa_b_J": ("kappa_b", "J"),
+    "C_m_F_per_m2": ("C_m", "F/m^2"),
+    "E0_V_per_m": ("E0", "V/m"),
+    "E0_kV_per_cm": ("E0", "kV/cm"),
 }
-# ratio keys for from_dict: ratio -> (field, reference field)
-_RATIOS = {"sigma_r": ("sigma_i", "sigma_e"), "eps_r": ("eps_i", "eps_e"), "lam": ("mu_i", "mu_e")}
+#: ratio keys for from_dict: ratio -> (field, reference field)
+RATIOS = {"sigma_r": ("sigma_i", "sigma_e"), "eps_r": ("eps_i", "eps_e"), "lam": ("mu_i", "mu_e")}
 
 
 def _is_plain_number(x) -> bool:
@@ -266,39 +275,44 @@ class DimensionalSetup:
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> "DimensionalSetup":
-        """Build from a mapping.
+        """Build from a mapping of numbers or quantity strings.
 
-        Keys: the field names (SI), or the unit-suffixed names of
-        paper.json's dimensional_example (a_m, a_um, mu_e_Pa_s, sigma_e_S_per_m,
-        kappa_b_J, C_m_F_per_m2, E0_V_per_m, E0_kV_per_cm, ...).  The ratios
-        sigma_r, eps_r, lam may replace sigma_i, eps_i, mu_i.  Unknown keys,
-        duplicated quantities, lists (ranges) and missing fields raise
-        ValueError.
+        Keys: the field names (a number is SI: ``UNITS``), or the unit-suffixed names of
+        paper.json's dimensional_example (``ALIASES``: a_um, E0_kV_per_cm, ...: a number is in
+        the suffix's unit). Any key takes a quantity string of its dimension instead ('10 um',
+        '0.5 uF/cm^2', '25 kT'; ``jaxves.quantities.to_si``). The ratios sigma_r, eps_r, lam may
+        replace sigma_i, eps_i, mu_i. Unknown keys, duplicated quantities, lists (ranges), wrong
+        dimensions and missing fields raise ValueError naming the key.
         """
         out: dict[str, Any] = {}
         ratios: dict[str, Any] = {}
-        field_names = {f.name for f in dataclasses.fields(cls)}
         for key, value in d.items():
-            if key in field_names:
-                name, factor = key, 1.0
-            elif key in _ALIASES:
-                name, factor = _ALIASES[key]
-            elif key in _RATIOS:
-                ratios[key] = value
-                continue
+            if key in UNITS:
+                name, unit = key, UNITS[key]
+            elif key in ALIASES:
+                name, unit = ALIASES[key]
+            elif key in RATIOS:
+                name, unit = None, "1"
             else:
-                valid = sorted(field_names | set(_ALIASES) | set(_RATIOS))
+                valid = sorted(set(UNITS) | set(ALIASES) | set(RATIOS))
                 raise ValueError(f"DimensionalSetup.from_dict: unknown key {key!r}; valid keys: {valid}")
             if isinstance(value, (list, tuple)):
                 raise ValueError(
                     f"DimensionalSetup.from_dict: {key} must be a single number, got {value!r} "
                     "(pick one value of a quoted range)"
                 )
-            if name in out:
+            try:
+                si = None if value is None else to_si(key, value, unit)
+            except ValueError as e:
+                raise ValueError(f"DimensionalSetup.from_dict: {e}") from None
+            if name is None:
+                ratios[key] = si
+            elif name in out:
                 raise ValueError(f"DimensionalSetup.from_dict: {name} given twice (key {key!r})")
-            out[name] = None if value is None else value * factor
+            else:
+                out[name] = si
         for key, value in ratios.items():
-            target, ref = _RATIOS[key]
+            target, ref = RATIOS[key]
             if target in out and out[target] is not None:
                 raise ValueError(f"DimensionalSetup.from_dict: give either {target} or {key}, not both")
             if ref not in out:

@@ -1,10 +1,12 @@
 # ---
 # jupyter:
 #   jupytext:
+#     formats: ipynb,py:percent
 #     text_representation:
 #       extension: .py
 #       format_name: percent
 #       format_version: '1.3'
+#       jupytext_version: 1.19.8
 #   kernelspec:
 #     display_name: Python 3
 #     language: python
@@ -37,6 +39,12 @@
 # tape at all (reverse mode with checkpointing is `mode="reverse"`).
 #
 # Set `JAXVES_NOTEBOOK_SMOKE=1` for a quick run with tiny settings (used by the tests).
+#
+# `notebooks/pulse_design.py` (jupytext percent format) is the reviewed source and
+# `notebooks/pulse_design.ipynb` its pair with the outputs of a full run; after editing either,
+# `jupytext --sync notebooks/pulse_design.py` updates the other. The slow test
+# `python -m pytest -m slow -k notebook_full tests/test_design.py` re-executes the notebook and
+# rewrites the outputs of the .ipynb and the figures in `notebooks/figures/`.
 
 # %%
 import os
@@ -48,11 +56,10 @@ import jax
 jax.config.update("jax_enable_x64", True)
 
 import jax.numpy as jnp  # noqa: E402
-import matplotlib  # noqa: E402
-
-matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from IPython.display import HTML, display  # noqa: E402
+from matplotlib import animation  # noqa: E402
 
 import jaxves  # noqa: E402
 from jaxves import design, pulses, units  # noqa: E402
@@ -76,14 +83,22 @@ def check(ok, message):
     return bool(ok)
 
 
+def outline(r, z):
+    """The full meridian cross-section of a generating curve: r, then back along -r."""
+    r, z = np.asarray(r), np.asarray(z)
+    return np.concatenate([r, -r[::-1]]), np.concatenate([z, z[::-1]])
+
+
 def sweep(exp, make):
-    """Jitted, vmapped forward runs: x (k,) -> final aspect ratio and per-step t, AR, TMP, final shape."""
+    """Jitted, vmapped forward runs: x (k,) -> final aspect ratio, per-step t, AR, TMP, final shape
+    and the shapes at the experiment's frames (frame_t, frame_r, frame_z)."""
 
     def one(x):
         physics, pulse = make(x)
         out = exp.run(physics, pulse)
         return dict(final=design.final_aspect_ratio(out), t=out.scalars["t"], ar=out.scalars["aspect_ratio"],
-                    tmp=out.scalars["tmp_pole"], r=out.state.r, z=out.state.z, mask=out.mask)
+                    tmp=out.scalars["tmp_pole"], r=out.state.r, z=out.state.z, mask=out.mask,
+                    frame_t=out.solution.frame_ts, frame_r=out.frames["r"], frame_z=out.frames["z"])
 
     return jax.jit(jax.vmap(one))
 
@@ -203,7 +218,7 @@ if root_a is not None:
     ax[1].legend()
     fig.tight_layout()
     fig.savefig(FIGURES / "design_two_step_flip.png", dpi=110)
-    plt.close(fig)
+    plt.show()
 
 # %% [markdown]
 # ## (b) The shortest unipolar pulse that leaves the vesicle oblate
@@ -281,8 +296,7 @@ if root_b is not None:
     for k, (lab, c) in enumerate([(f"w*-{DELTA_B}", "C0"), ("w*", "k"), (f"w*+{DELTA_B}", "C3")]):
         m = np.asarray(hi_b["mask"][k])
         ax[1].plot(np.asarray(hi_b["t"][k])[m], np.asarray(hi_b["ar"][k])[m], color=c, label=lab)
-        r, z = np.asarray(hi_b["r"][k]), np.asarray(hi_b["z"][k])
-        ax[2].plot(np.concatenate([r, -r[::-1]]), np.concatenate([z, z[::-1]]), color=c, label=lab)
+        ax[2].plot(*outline(hi_b["r"][k], hi_b["z"][k]), color=c, label=lab)
     ax[1].axhline(1.0, color="gray", lw=0.8)
     ax[1].set(xlabel="t", ylabel="aspect ratio", title=f"n={N_HI}, dt={DT_HI}")
     ax[1].legend()
@@ -290,7 +304,42 @@ if root_b is not None:
     ax[2].legend()
     fig.tight_layout()
     fig.savefig(FIGURES / "design_unipolar_boundary.png", dpi=110)
-    plt.close(fig)
+    plt.show()
+
+# %% [markdown]
+# The same three runs as an animation: the cross-sections (left) and the aspect ratio
+# (right) at the experiment's frames (`Outcome.frames`, saved at the ends of equally spaced
+# steps, so the frame times of the three runs differ by up to 2 x DELTA_B = 0.5; the title gives
+# those of UP(w*)). It is also written to `figures/design_unipolar_boundary.gif`.
+
+# %%
+if root_b is not None:
+    frames_b = {k: np.asarray(v) for k, v in hi_b.items()}
+    fig, (ax_s, ax_t) = plt.subplots(1, 2, figsize=(7.5, 3.4), dpi=72)
+    shapes, dots = [], []
+    for k, (w, c) in enumerate(zip(np.asarray(xs), ("C0", "k", "C3"))):
+        m = frames_b["mask"][k]
+        ax_t.plot(frames_b["t"][k][m], frames_b["ar"][k][m], color=c, lw=0.8, label=f"UP({w:.2f})")
+        shapes.append(ax_s.plot(*outline(frames_b["frame_r"][k, 0], frames_b["frame_z"][k, 0]), color=c)[0])
+        dots.append(ax_t.plot([], [], "o", color=c)[0])
+    lim = 1.1 * max(np.abs(frames_b["frame_r"]).max(), np.abs(frames_b["frame_z"]).max())
+    ax_s.set(xlim=(-lim, lim), ylim=(-lim, lim), aspect="equal", xlabel="r", ylabel="z")
+    ax_t.axhline(1.0, color="gray", lw=0.8)
+    ax_t.set(xlabel="t", ylabel="aspect ratio", title=f"n={N_HI}, dt={DT_HI}")
+    ax_t.legend(loc="upper right", fontsize=8)
+    fig.tight_layout()
+
+    def draw_b(j):
+        for k, (shape, dot) in enumerate(zip(shapes, dots)):
+            t, m = frames_b["frame_t"][k, j], frames_b["mask"][k]
+            shape.set_data(*outline(frames_b["frame_r"][k, j], frames_b["frame_z"][k, j]))
+            dot.set_data([t], [np.interp(t, frames_b["t"][k][m], frames_b["ar"][k][m])])
+        ax_s.set_title(f"t = {frames_b['frame_t'][1, j]:.1f}")
+
+    anim_b = animation.FuncAnimation(fig, draw_b, frames=frames_b["frame_t"].shape[1], interval=125)
+    anim_b.save(FIGURES / "design_unipolar_boundary.gif", writer="pillow")
+    plt.close(fig)  # shown as the animation only
+    display(HTML(anim_b.to_jshtml(default_mode="loop")))
 
 # %% [markdown]
 # ## (c) A bipolar pulse for a target shape, with a cap on the TMP in volts
@@ -432,8 +481,7 @@ for res, beta, lab, c in [(hi_c0, INIT_C["beta"], "start BP(1,1), beta 2", "C0")
     t = np.asarray(res["t"])[m]
     ax[1, 1].plot(t, np.asarray(res["ar"])[m], color=c, label=lab)
     ax2.plot(t, np.asarray(res["tmp"])[m] * design.volts_per_tmp(SETUP, beta), color=c, ls=":")
-    r, z = np.asarray(res["r"]), np.asarray(res["z"])
-    ax[1, 2].plot(np.concatenate([r, -r[::-1]]), np.concatenate([z, z[::-1]]), color=c, label=lab)
+    ax[1, 2].plot(*outline(res["r"], res["z"]), color=c, label=lab)
 ax2.set_ylabel("TMP at the pole [V] (dotted)")
 ax[1, 1].axhline(TARGET, color="gray", ls="--")
 ax[1, 1].set(xlabel="t", ylabel="aspect ratio", title=f"n={N_HI}, dt={DT_HI}")
@@ -442,7 +490,7 @@ ax[1, 2].set(aspect="equal", title=f"shapes at t = {T_C:g}")
 ax[1, 2].legend()
 fig.tight_layout()
 fig.savefig(FIGURES / "design_bipolar_fit.png", dpi=110)
-plt.close(fig)
+plt.show()
 
 # %% [markdown]
 # ## (d) The strongest unipolar pulse that does not porate
@@ -474,11 +522,11 @@ def porated(level):
 root = design.find_root(porated, 0.5, 1.0, has_aux=True, xtol=1e-2 if SMOKE else 1e-3,
                         max_iter=4 if SMOKE else 12)
 full, full_aux = porated(jnp.asarray(1.0))
-RESULTS["d_level"] = root.x
 print(f"(d) peak porated fraction = 100 x resting at L = {root.x:.4f} ({root.iterations} evaluations); "
       f"final AR there {float(root.aux['final_ar']):.4f}, at L = 1: {float(full_aux['final_ar']):.4f} "
       f"(log10 fraction / cap at L = 1: {float(full):+.2f})")
 check(float(full) > 0 and 0.5 < root.x < 1.0, "full strength porates beyond the cap, the root lies inside the bracket")
+RESULTS["d_level"] = root.x
 
 # %% [markdown]
 # ## Summary

@@ -242,6 +242,9 @@ def test_find_root_on_a_steep_sigmoid(mode):
 # ----------------------------------------------------------------------------
 # the notebook
 # ----------------------------------------------------------------------------
+PAIRED = NOTEBOOK.with_suffix(".ipynb")  # the jupytext pair of NOTEBOOK, committed with a full run's outputs
+
+
 def _execute_notebook(tmp_path, smoke: bool, timeout: int):
     jupytext = pytest.importorskip("jupytext")
     nbformat = pytest.importorskip("nbformat")
@@ -251,28 +254,73 @@ def _execute_notebook(tmp_path, smoke: bool, timeout: int):
     os.environ["JAXVES_NOTEBOOK_SMOKE"] = "1" if smoke else "0"
     os.environ["JAXVES_FIGURES"] = str(tmp_path / "figures") if smoke else str(ROOT / "notebooks" / "figures")
     try:
-        client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3",
+        client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
                                          resources={"metadata": {"path": str(NOTEBOOK.parent)}})
         client.execute()
     finally:
         os.environ.clear()
         os.environ.update(env_backup)
     nbformat.validate(nb)
-    text = "\n".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-                     if o.get("output_type") == "stream")
-    return nb, text
+    return nb
+
+
+def _outputs(nb, kinds):
+    """(cell source, output) of every code-cell output whose output_type is in ``kinds``."""
+    return [(c.source, o) for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
+            if o.get("output_type") in kinds]
+
+
+def _printed(nb):
+    return "\n".join(o.get("text", "") for _, o in _outputs(nb, ("stream",)))
+
+
+def _displayed(nb):
+    """(sources of the cells that display a PNG, number of inline to_jshtml animations)."""
+    shown = _outputs(nb, ("display_data", "execute_result"))
+    pngs = [src for src, o in shown if "image/png" in o.get("data", {})]
+    animations = sum('<div class="animation">' in o.get("data", {}).get("text/html", "") for _, o in shown)
+    return pngs, animations
+
+
+def _assert_full_run(nb):
+    """The outputs of a full run: every check passed, every saved figure displayed, the animation inline."""
+    text = _printed(nb)
+    assert "CHECK FAILED" not in text
+    assert text.count("CHECK passed") >= 3
+    pngs, animations = _displayed(nb)
+    saving = [c.source for c in nb.cells if c.cell_type == "code" and "savefig(" in c.source]
+    assert saving and all(src in pngs for src in saving), "a cell saves a figure that it does not display"
+    assert animations == 1
 
 
 def test_notebook_smoke(tmp_path):
-    """The notebook top to bottom with tiny settings (JAXVES_NOTEBOOK_SMOKE=1)."""
-    nb, text = _execute_notebook(tmp_path, smoke=True, timeout=900)
-    assert "CHECK" in text
-    assert list((tmp_path / "figures").glob("*.png"))
+    """The notebook top to bottom with tiny settings (JAXVES_NOTEBOOK_SMOKE=1): its figures are
+    displayed inline as well as saved, and so is the animation."""
+    nb = _execute_notebook(tmp_path, smoke=True, timeout=900)
+    assert "CHECK" in _printed(nb)
+    pngs, animations = _displayed(nb)
+    assert len(pngs) == len(list((tmp_path / "figures").glob("*.png"))) > 0
+    assert animations == len(list((tmp_path / "figures").glob("*.gif"))) == 1
+
+
+def test_notebook_pair_in_sync():
+    """The committed .ipynb has the cells of the .py (`jupytext --sync notebooks/pulse_design.py` after
+    editing either) and the outputs of a full run, so that it renders with its figures on GitHub."""
+    jupytext = pytest.importorskip("jupytext")
+    paired = jupytext.read(PAIRED)
+    assert paired.metadata["jupytext"]["formats"] == "ipynb,py:percent"
+    cells = [(c.cell_type, c.source) for c in paired.cells]
+    assert cells == [(c.cell_type, c.source) for c in jupytext.read(NOTEBOOK).cells], \
+        "notebooks/pulse_design.{py,ipynb} differ: run jupytext --sync notebooks/pulse_design.py"
+    _assert_full_run(paired)
+    assert PAIRED.stat().st_size < 3_000_000
 
 
 @pytest.mark.slow
 def test_notebook_full(tmp_path):
-    """The full notebook (a few minutes); writes notebooks/figures/ and asserts its checks."""
-    nb, text = _execute_notebook(tmp_path, smoke=False, timeout=3600)
-    assert "CHECK FAILED" not in text
-    assert text.count("CHECK passed") >= 3
+    """The full notebook (a few minutes): writes notebooks/figures/ and, once its checks and figures
+    pass, rewrites notebooks/pulse_design.ipynb with its outputs."""
+    jupytext = pytest.importorskip("jupytext")
+    nb = _execute_notebook(tmp_path, smoke=False, timeout=3600)
+    _assert_full_run(nb)
+    jupytext.write(nb, PAIRED)

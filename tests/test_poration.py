@@ -96,6 +96,7 @@ def _central_difference(f, x, h=1e-4):
     return float((f(x + h) - f(x - h)) / (2 * h))
 
 
+@pytest.mark.slow  # ~50 s of compile, like the reverse-mode check below
 def test_forward_derivative_of_the_porated_area_with_respect_to_the_pulse_width():
     """d(pore fraction at t_end)/d(width) through jax.jacfwd against central differences (the
     reverse-mode check, 40 s of compile, is in the slow suite)."""

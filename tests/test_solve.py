@@ -39,6 +39,7 @@ def test_jit_of_solve_equals_eager_solve(start16):
     assert eager.steps["t"].size == sum(n_steps) and abs(float(eager.steps["t"][-1]) - T_END) < 1e-12
 
 
+@pytest.mark.slow  # ~60 s; vmap is checked by default in tests/test_sweep.py and test_status_per_member_under_vmap
 def test_vmap_over_beta_and_pulse_width_equals_unbatched_runs(start16):
     pulse = pulses.unipolar(1.0)
     widths = jnp.array([0.6, 0.9, 1.2])
@@ -55,6 +56,7 @@ def test_vmap_over_beta_and_pulse_width_equals_unbatched_runs(start16):
     np.testing.assert_allclose(batched, single, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow  # ~60 s; vmap is checked by default in tests/test_sweep.py and test_status_per_member_under_vmap
 def test_vmap_over_initial_shapes(start16):
     pulse = pulses.dc()
     n_steps = jaxves.plan_steps(pulse, 1.0, NUM)
@@ -67,6 +69,7 @@ def test_vmap_over_initial_shapes(start16):
         np.testing.assert_allclose(batched[i], jaxves.solve(s, phys, pulse, 1.0, NUM).ys["aspect_ratio"], atol=1e-11)
 
 
+@pytest.mark.slow  # ~110 s of compile; gradients of solve are checked by default in tests/test_design.py
 def test_grad_and_jacfwd_match_central_differences(start16):
     """d(final aspect ratio)/d(width, beta, chi) by reverse mode (checkpointed) and forward mode against
     central differences of the same fixed-step program (h = 1e-5: truncation ~1e-10, round-off ~1e-10
@@ -88,6 +91,7 @@ def test_grad_and_jacfwd_match_central_differences(start16):
         np.testing.assert_allclose(fwd[name], rev[name], rtol=1e-10, err_msg=name)
 
 
+@pytest.mark.slow  # ~65 s; dense output against simulate is checked by default in tests/test_dynamics.py
 def test_dense_output_between_steps_converges_at_the_scheme_order(start16):
     """SaveAt(ts) at times between steps against runs whose last step lands on them (equal steps, DC):
     the difference is the time-stepping error, second order for SBDF2 (ratio ~4 per halving of dt),

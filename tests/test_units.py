@@ -18,7 +18,7 @@ import math
 import pytest
 import reference
 
-from jaxves import units
+from jaxves import quantities, units
 from jaxves.units import EPS0, DimensionalSetup, kv_per_cm, microseconds, seed_typical
 
 
@@ -189,3 +189,75 @@ def test_from_dict_errors():
         DimensionalSetup.from_dict({**base, "sigma_r": 0.1})
     with pytest.raises(ValueError, match="given twice"):
         DimensionalSetup.from_dict({**base, "a_m": 1e-5})
+
+
+# ------------------------------------------------------------ quantity strings (jaxves.quantities)
+K_B = 1.380649e-23  # J/K, exact since the 2019 SI
+
+
+@pytest.mark.parametrize("text, unit, si", [
+    ("10 um", "m", 1e-5), ("10 µm", "m", 1e-5), ("0.51 nm", "m", 5.1e-10),
+    ("1.2 kV/cm", "V/m", 1.2e5), ("0.168 kV/cm", "V/m", 16800.0),
+    ("0.5 uF/cm^2", "F/m^2", 5e-3), ("1 uF/cm**2", "F/m^2", 1e-2),
+    ("25 kT", "J", 25 * K_B * 298.15), ("1e-18 J", "J", 1e-18),
+    ("100 us", "s", 1e-4), ("5 ms", "s", 5e-3),
+    ("1e-3 Pa*s", "Pa*s", 1e-3), ("1 mPa s", "Pa*s", 1e-3),
+    ("5 mS/m", "S/m", 5e-3), ("10 uS/m", "S/m", 1e-5),
+    ("2 kHz", "Hz", 2e3), ("0.258 V", "V", 0.258),
+    ("1.5e9 m^-2", "m^-2", 1.5e9), ("1e9 m^-2 s^-1", "m^-2 s^-1", 1e9), ("80", "1", 80.0),
+])
+def test_quantity_strings_give_si_values(text, unit, si):
+    assert quantities.to_si("[dimensional] x", text, unit) == pytest.approx(si, rel=1e-15)
+
+
+def test_kT_is_declared_at_one_temperature():
+    assert quantities.KT_TEMPERATURE == 298.15
+    assert quantities.to_si("kappa_b", "1 kT", "J") == pytest.approx(4.11640e-21, rel=1e-5)  # k_B * 298.15 K
+    assert quantities.to_si("kappa_b", "1 kT", "J") == pytest.approx(K_B * quantities.KT_TEMPERATURE, rel=1e-15)
+
+
+def test_numbers_are_in_the_unit_of_the_key():
+    assert quantities.to_si("a", 1e-5, "m") == 1e-5  # SI: unchanged, bitwise
+    assert quantities.to_si("a_um", 10, "um") == 10 * 1e-6
+    assert quantities.to_si("E0_kV_per_cm", 0.168, "kV/cm") == 0.168 * 1e5
+    assert quantities.to_si("width_us", 105000, "us") == 105000 * 1e-6
+    assert quantities.to_si("a_um", "1 mm", "um") == pytest.approx(1e-3, rel=1e-15)  # a string's unit wins
+
+
+@pytest.mark.parametrize("value, unit, message", [
+    ("10 kV", "m", "[dimensional] a = '10 kV': has dimension [mass] * [length] ** 2 / [time] ** 3 / [current] "
+                   "(a voltage), expected a length (e.g. '10 um')"),
+    ("1 m^3", "m", "[dimensional] a = '1 m^3': has dimension [length] ** 3, expected a length (e.g. '10 um')"),
+    ("10", "m", "[dimensional] a = '10': has no unit, expected a length (e.g. '10 um')"),
+    ("3 furlongz", "V/m", "[dimensional] a = '3 furlongz': unknown unit 'furlongz', expected an electric field "
+                          "(e.g. '1.2 kV/cm')"),
+    ("10 um (", "m", "[dimensional] a = '10 um (' is not a quantity, expected a length (e.g. '10 um')"),
+    ("2 kHz", "s", "[dimensional] a = '2 kHz': has dimension 1 / [time] (a frequency), expected a time (e.g. '100 us')"),
+    (True, "m", "[dimensional] a = True must be a number or a quantity string, a length (e.g. '10 um')"),
+    ([1e-5], "m", "[dimensional] a = [1e-05] must be a number or a quantity string"),
+])
+def test_bad_quantities_name_the_key(value, unit, message):
+    with pytest.raises(ValueError) as info:
+        quantities.to_si("[dimensional] a", value, unit)
+    assert str(info.value).startswith(message)
+
+
+def test_units_cover_every_field():
+    assert set(units.UNITS) == {f.name for f in dataclasses.fields(DimensionalSetup)}
+    assert {field for field, _ in units.ALIASES.values()} <= set(units.UNITS)
+
+
+def test_from_dict_takes_quantity_strings():
+    s = DimensionalSetup.from_dict({"a": "10 um", "mu_e": "1 mPa*s", "sigma_e": "10 uS/m", "sigma_r": 0.1,
+                                    "eps_e": 80, "eps_r": "1", "C_m": "1 uF/cm^2", "kappa_b": "1e-19 J",
+                                    "E0": "0.1 kV/cm"})
+    typical = seed_typical()
+    for name, value in typical.to_dict().items():
+        assert getattr(s, name) == (None if value is None else pytest.approx(value, rel=1e-15)), name
+    assert DimensionalSetup.from_dict({**typical.to_dict(), "kappa_b": "24.3 kT"}).kappa_b == pytest.approx(
+        24.3 * K_B * 298.15, rel=1e-15)
+    with pytest.raises(ValueError, match=r"^DimensionalSetup.from_dict: E0 = '1 kV': has dimension .*, expected an "
+                                         r"electric field \(e.g. '1.2 kV/cm'\)$"):
+        DimensionalSetup.from_dict({**typical.to_dict(), "E0": "1 kV"})
+    with pytest.raises(ValueError, match="C_m must be a positive finite number"):  # the field's own check
+        DimensionalSetup.from_dict({**typical.to_dict(), "C_m": "-1 uF/cm^2"})

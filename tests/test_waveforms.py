@@ -61,6 +61,7 @@ def test_sphere_charging_matches_schwan_closed_forms(case):
     assert np.max(np.abs(fine + (fine - coarse) / 3 - exact)) < 1e-6
 
 
+@pytest.mark.slow  # ~15 s of compile; derivatives with respect to pulse parameters are checked by default in tests/test_design.py
 def test_derivatives_with_respect_to_frequency_and_decay_time():
     """jacfwd of the TMP through solve with respect to frequency, decay time and amplitude equals
     central differences (fixed step plan)."""
@@ -122,7 +123,7 @@ def test_drive_runs_through_simulate_and_round_trips_through_the_data_file(tmp_p
 def test_config_files_take_waveforms_in_laboratory_units(tmp_path):
     from jaxves import cli
 
-    spec = cli.load_config("docs/configs/ac-lab.toml")
+    spec = cli.load_config("examples/ac-lab.toml")
     t_c = spec.dimensional.t_c
     np.testing.assert_allclose(spec.pulse.amplitude(0.25 / (20 * t_c)), 1.0, atol=1e-12)  # a quarter period of 20 Hz
     assert spec.pulse.n_segments == 2 and spec.pulse.marks()[0][0] == pytest.approx(0.2 / t_c)
@@ -147,7 +148,7 @@ def test_laboratory_ac_and_exponential_configs_convert_their_units(name, kind, s
     """100 kHz and 5 ms with t_c = a C_m / sigma_e = 1 ms: f = 100 / t_c and tau = 5 t_c."""
     from jaxves import cli
 
-    spec = cli.load_config(f"docs/configs/{name}.toml")
+    spec = cli.load_config(f"examples/{name}.toml")
     assert spec.dimensional.t_c == pytest.approx(1e-3, rel=1e-12)
     assert spec.pulse.describe().startswith(kind)
     assert float(spec.pulse.time_scale) == pytest.approx(1.0 / scale if name.startswith("ac") else scale, rel=1e-12)
