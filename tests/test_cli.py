@@ -153,7 +153,8 @@ def test_interrupt_leaves_a_loadable_file(tmp_path, monkeypatch, capsys):
     assert f"interrupted at t = {t_cut:.4g} of 1" in err and "jaxves plot" in err
     assert not info["complete"] and info["t_reached"] == pytest.approx(t_cut) and 0.1 <= t_cut < 0.1 + 0.05
     np.testing.assert_allclose(result.frame_t, [0.0, 0.1], rtol=0, atol=1e-12)
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut.nc"]  # no figures, no temporary files
+    # no figures, no temporary files; the checkpoint that `jaxves run --resume` continues from
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["cut" + cli.CHECKPOINT_SUFFIX, "cut.nc"]
     assert cli.main(["plot", str(tmp_path / "cut.nc"), "--no-animation"]) == 0  # a partial file still plots
 
 
