@@ -293,6 +293,7 @@ def _assert_full_run(nb):
     assert animations == 1
 
 
+@pytest.mark.slow  # ~2-3 min; by default test_notebook_pair_in_sync checks the committed outputs of the full run
 def test_notebook_smoke(tmp_path):
     """The notebook top to bottom with tiny settings (JAXVES_NOTEBOOK_SMOKE=1): its figures are
     displayed inline as well as saved, and so is the animation."""
