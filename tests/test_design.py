@@ -1,5 +1,5 @@
 """jaxves.design: derivatives against central finite differences, bounded fits,
-root finding, and the pulse-design notebook (smoke run by default, full run slow).
+root finding, and the pulse-design notebook (its committed outputs checked by default; smoke and full runs slow).
 
 The simulation tests share one small experiment (n=16, t_end=4, dt=0.1) and one
 compiled Jacobian of several objectives w.r.t. a switch time, a pulse amplitude,
