@@ -7,7 +7,7 @@
     jaxves run --resume DIR   (continue the interrupted run in DIR, bitwise as if never stopped)
     jaxves plot RESULT.nc [--out DIR] [--no-animation]
     jaxves compare A.nc B.nc ... --out FILE.png [--labels A B ...]
-    jaxves sweep --out FILE.nc [--pulse up|bp|dc --beta-range LO HI --width-range LO HI
+    jaxves sweep --out FILE.nc [--config SWEEP.toml] [--pulse up|bp|dc --beta-range LO HI --width-range LO HI
                  --nbeta K --nwidth K --n N --dt DT --devices D --plot FILE.png ...]
 
 ``python -m jaxves`` is the same program. Exit codes: 0 success, 1 the run went
@@ -205,20 +205,58 @@ def spec_from_preset(name: str) -> RunSpec:
                    source=f"preset {p.name}", expect=p.expect)
 
 
-def load_config(path) -> RunSpec:
-    """Read a TOML run configuration (ConfigError with a one-line message on any problem)."""
+def _read_toml(path) -> dict:
+    """The parsed TOML file ``path`` (ConfigError with a one-line message if it cannot be read)."""
     path = os.fspath(path)
     try:
         with open(path, "rb") as f:
-            data = tomllib.load(f)
+            return tomllib.load(f)
     except FileNotFoundError:
         raise ConfigError(f"file {path!r} not found") from None
     except IsADirectoryError:
         raise ConfigError(f"{path!r} is a directory, not a TOML file") from None
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"{path}: invalid TOML: {e}") from None
+
+
+def load_config(path) -> RunSpec:
+    """Read a TOML run configuration (ConfigError with a one-line message on any problem)."""
+    path = os.fspath(path)
     stem = os.path.splitext(os.path.basename(path))[0]
-    return spec_from_config(data, name=stem, source=path)
+    return spec_from_config(_read_toml(path), name=stem, source=path)
+
+
+#: options of jaxves sweep that its configuration file's [sweep] section cannot set (where the run goes)
+_SWEEP_COMMAND_ONLY = ("help", "config", "out", "plot", "quiet", "no_resume")
+
+
+def sweep_defaults(path, parser) -> dict:
+    """The [sweep] section of a sweep configuration, checked against the options of ``parser`` (the sweep
+    subcommand's): its keys are the options' names with underscores (beta_range = [0.5, 4], nbeta = 8,
+    pulse = "bp", n = 16, ...); command-line options given as well override them."""
+    data = _read_toml(path)
+    if set(data) != {"sweep"} or not isinstance(data["sweep"], dict):
+        raise ConfigError(f"{path}: a sweep configuration has one section, [sweep] (found: "
+                          f"{', '.join(map(repr, data)) or 'none'})")
+    actions = {a.dest: a for a in parser._actions if a.dest not in _SWEEP_COMMAND_ONLY}
+    for key, value in data["sweep"].items():
+        if key not in actions:
+            raise ConfigError(f"[sweep] unknown key {key!r} (valid keys: {', '.join(sorted(actions))})")
+        action, label = actions[key], f"[sweep] {key}"
+        if action.choices is not None:
+            _check_choice(label, value, tuple(action.choices))
+        elif action.nargs == 2:
+            if not isinstance(value, list) or len(value) != 2:
+                raise ConfigError(f"{label} = {_show(value)} must be a list of two numbers [LO, HI]")
+            for v in value:
+                _check_number(label, v)
+        elif action.const is True and not isinstance(value, bool):  # a flag
+            raise ConfigError(f"{label} = {_show(value)} must be true or false")
+        elif action.type is int and (not isinstance(value, int) or isinstance(value, bool)):
+            raise ConfigError(f"{label} = {_show(value)} must be an integer")
+        elif action.type is float:
+            _check_number(label, value)
+    return dict(data["sweep"])
 
 
 def spec_from_config(data: dict, name: str = "run", source: str = "") -> RunSpec:
@@ -1207,7 +1245,9 @@ def _field_option(parser, key, default=None):
     parser.add_argument("--" + key.replace("_", "-"), dest=key, default=default, help=text, **kind)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def build_parser(sweep_config=None) -> argparse.ArgumentParser:
+    """The parser of every command; ``sweep_config``: a sweep configuration whose [sweep] section gives the
+    defaults of the sweep command's options (``sweep_defaults``)."""
     parser = argparse.ArgumentParser(
         prog="jaxves",
         description="Electrohydrodynamics of deflated lipid vesicles in pulsed DC fields (JAX, float64).",
@@ -1245,7 +1285,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("results", nargs="+", metavar="RESULT.nc")
     p.add_argument("--out", required=True, metavar="FILE.png", help="output figure (png, pdf, svg)")
     p.add_argument("--labels", nargs="+", metavar="LABEL", help="legend labels, one per file")
-    _sweep_parser(sub)
+    p = _sweep_parser(sub)
+    if sweep_config is not None:
+        p.set_defaults(**sweep_defaults(sweep_config, p))
     return parser
 
 
@@ -1284,14 +1326,19 @@ def _sweep_parser(sub):
     p.add_argument("--plot", metavar="FILE.png", help="also draw the maps of the sequence and the final shape")
     p.add_argument("--out", required=True, metavar="FILE.nc")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--config", metavar="SWEEP.toml",
+                   help="a [sweep] section setting any of these options (examples/phase-map-bp.toml); "
+                        "options given here override it")
+    return p
 
 
 def main(argv=None) -> int:
     """Entry point of ``jaxves`` and ``python -m jaxves``; returns the exit code."""
     runtime.configure()  # float64, one OpenBLAS thread, persistent compilation cache
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     try:
-        args = parser.parse_args(list(sys.argv[1:] if argv is None else argv))
+        args = parser.parse_args(argv)
     except SystemExit as e:  # --help (0) or a usage error (2, message already printed)
         return int(e.code or 0)
     if args.command is None:
@@ -1300,6 +1347,8 @@ def main(argv=None) -> int:
     commands = {"presets": cmd_presets, "init": cmd_init, "run": cmd_run, "plot": cmd_plot, "compare": cmd_compare,
                 "sweep": cmd_sweep}
     try:
+        if args.command == "sweep" and args.config is not None:  # its file gives the defaults; options win
+            args = build_parser(sweep_config=args.config).parse_args(argv)
         return commands[args.command](args)
     except ConfigError as e:
         print(f"config error: {e}", file=sys.stderr)

@@ -17,7 +17,9 @@ from jaxves import cli, presets
 
 ROOT = Path(__file__).resolve().parents[1]
 FOLDER = ROOT / "examples"
-EXAMPLES = sorted(FOLDER.glob("*.toml"))
+#: sweep configurations (jaxves sweep --config) end in .sweep.toml; the rest are run configurations
+SWEEPS = sorted(FOLDER.glob("*.sweep.toml"))
+EXAMPLES = sorted(set(FOLDER.glob("*.toml")) - set(SWEEPS))
 IDS = [p.stem for p in EXAMPLES]
 #: end time of the test runs (t_c): past the first switches of most pulses
 T_SHORT = 2.0
@@ -83,3 +85,36 @@ def test_example_runs(path, initial_shapes):
         fraction = np.asarray(result.pore_fraction)
         assert np.all(fraction >= 0.999 * float(spec.physics.poration.pore_area))
         assert f"Peak pore fraction {fraction.max():.3g} at t = " in cli.summary(spec, result, 0.0)
+
+
+@pytest.mark.parametrize("path", SWEEPS, ids=[p.stem for p in SWEEPS])
+def test_sweep_example_runs_with_its_keys_and_command_line_overrides(path, tmp_path, capsys):
+    """The [sweep] keys reach the sweep (its grid spans beta_range and width_range in t_m); options given on
+    the command line override them (a 2 x 1 grid at n = 16 here, to t = 1)."""
+    text = path.read_text()
+    assert text.startswith("# ") and f"jaxves sweep --config examples/{path.name}" in text
+    keys = tomllib.loads(text)["sweep"]
+    out = tmp_path / "sweep.nc"
+    argv = ["sweep", "--config", str(path), "--nbeta", "2", "--nwidth", "1", "--n", str(N), "--dt", str(DT),
+            "--t-end", "1", "--out", str(out), "--quiet", "--devices", "1"]
+    assert cli.main(argv) in (0, 1)
+    ds = jaxves.io.load_sweep(out)
+    assert ds.sizes["member"] == 2 and int(ds["done"].sum()) == 2
+    np.testing.assert_allclose(sorted(set(ds["beta"].values.tolist())), keys["beta_range"])
+    t_m = 0.5 + 1.0 / keys["sigma_r"]
+    np.testing.assert_allclose(ds["width"].values, keys["width_range"][0] * t_m)
+    assert float(ds.attrs["physics_chi"]) == keys["chi"] and ds.attrs["t_end"] == 1.0
+
+
+def test_sweep_configuration_errors_name_the_key(tmp_path, capsys):
+    bad = tmp_path / "bad.sweep.toml"
+    for body, message in (('[sweep]\nnbeat = 3\n', "[sweep] unknown key 'nbeat'"),
+                          ('[sweep]\npulse = "tp"\n', "[sweep] pulse"),
+                          ('[sweep]\nbeta_range = [1]\n', "must be a list of two numbers"),
+                          ('[sweep]\nnbeta = 2.5\n', "[sweep] nbeta = 2.5 must be an integer"),
+                          ('[run]\nt_end = 3\n', "one section, [sweep]")):
+        bad.write_text(body)
+        assert cli.main(["sweep", "--config", str(bad), "--out", str(tmp_path / "x.nc")]) == 2
+        err = capsys.readouterr().err
+        assert message in err and err.count("\n") == 1, err
+    assert not (tmp_path / "x.nc").exists()
