@@ -17,7 +17,7 @@ from typing import NamedTuple
 
 import jax.numpy as jnp
 
-from .geometry import Shape, area, bending_energy, extents, surface_integral, volume
+from .geometry import Shape, area, bending_energy, extents, geometry, surface_integral, volume
 from .units import EPS0
 
 
@@ -86,16 +86,18 @@ def scalars(r, z, tmp, level, log_pores, poration=None) -> dict:
     exp(log_pores) N0 (``poration``: a jaxves.Poration, or None)."""
     shape = Shape(r, z)
     height, diameter = extents(shape)  # once for both ratios
-    total = area(shape)
     if poration is None:
+        total = area(shape)
         pores = dict(pore_fraction=jnp.zeros_like(total), pore_conductance=jnp.zeros_like(total),
                      pore_current=jnp.zeros_like(total))
     else:
+        geo = geometry(shape)  # once for the four integrals
+        total = surface_integral(jnp.ones_like(r), shape, geo)
         density = jnp.exp(log_pores)
         g = poration.conductance(density)
-        pores = dict(pore_fraction=poration.pore_area * surface_integral(density, shape) / total,
-                     pore_conductance=surface_integral(g, shape),
-                     pore_current=0.5 * surface_integral(g * jnp.abs(tmp), shape))
+        pores = dict(pore_fraction=poration.pore_area * surface_integral(density, shape, geo) / total,
+                     pore_conductance=surface_integral(g, shape, geo),
+                     pore_current=0.5 * surface_integral(g * jnp.abs(tmp), shape, geo))
     return dict(aspect_ratio=height / diameter, pole_ratio=(z[0] - z[-1]) / diameter, tmp_pole=tmp[0],
                 area=total, volume=volume(shape), energy=bending_energy(shape),
                 level=jnp.asarray(level, dtype=r.dtype), **pores)
