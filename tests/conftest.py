@@ -2,13 +2,18 @@
 compilation cache per test session, in a fresh temporary folder: every program is compiled at least
 once in every run (nothing comes from an earlier run or from the user's cache, which
 JAXVES_CACHE_DIR = off keeps out), and a module that needs a program an earlier module compiled
-reads it back instead of compiling it again (tests/test_runtime.py tests the cache itself)."""
+reads it back instead of compiling it again (tests/test_runtime.py tests the cache itself). Under
+pytest-xdist (the default: two workers) each worker runs XLA's CPU kernels single-threaded."""
 import os
 import shutil
 import tempfile
 
 import jax
 
+from jaxves import runtime
+
+if os.environ.get("PYTEST_XDIST_WORKER"):  # one core per worker: XLA's thread pool would oversubscribe them
+    runtime.limit_xla_threads()
 os.environ.setdefault("JAXVES_CACHE_DIR", "off")
 jax.config.update("jax_enable_x64", True)
 SESSION_CACHE = tempfile.mkdtemp(prefix="jaxves-test-cache-")
