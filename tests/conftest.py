@@ -1,23 +1,23 @@
 """Test configuration: float64 everywhere (the entry point switches it on), and one persistent
-compilation cache per test session, in a fresh temporary folder: every program is compiled at least
-once in every run (nothing comes from an earlier run or from the user's cache, which
-JAXVES_CACHE_DIR = off keeps out), and a module that needs a program an earlier module compiled
-reads it back instead of compiling it again (tests/test_runtime.py tests the cache itself). Under
-pytest-xdist (the default: two workers) each worker runs XLA's CPU kernels single-threaded."""
+compilation cache per test session, in a fresh temporary folder that the pytest-xdist workers share
+(the default run has two): every program is compiled at least once in every run (nothing comes from
+an earlier run or from the user's cache, which JAXVES_CACHE_DIR = off keeps out), and a module that
+needs a program another module compiled, on either worker, reads it back instead of compiling it
+again (tests/test_runtime.py tests the cache itself)."""
 import os
 import shutil
 import tempfile
 
 import jax
 
-from jaxves import runtime
+#: environment variable through which the xdist workers find the session's cache folder
+SESSION_CACHE_ENV = "JAXVES_TEST_SESSION_CACHE"
 
-if os.environ.get("PYTEST_XDIST_WORKER"):  # one core per worker: XLA's thread pool would oversubscribe them
-    runtime.limit_xla_threads()
 os.environ.setdefault("JAXVES_CACHE_DIR", "off")
 jax.config.update("jax_enable_x64", True)
-SESSION_CACHE = tempfile.mkdtemp(prefix="jaxves-test-cache-")
-jax.config.update("jax_compilation_cache_dir", SESSION_CACHE)
+if SESSION_CACHE_ENV not in os.environ:  # the controller (or a run without workers) makes it; workers inherit it
+    os.environ[SESSION_CACHE_ENV] = tempfile.mkdtemp(prefix="jaxves-test-cache-")
+jax.config.update("jax_compilation_cache_dir", os.environ[SESSION_CACHE_ENV])
 jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
 
 
@@ -34,4 +34,5 @@ def _release_compiled_programs():
 
 
 def pytest_sessionfinish(session, exitstatus):
-    shutil.rmtree(SESSION_CACHE, ignore_errors=True)
+    if not hasattr(session.config, "workerinput"):  # the controller removes it once the workers are done
+        shutil.rmtree(os.environ[SESSION_CACHE_ENV], ignore_errors=True)
