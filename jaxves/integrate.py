@@ -243,9 +243,9 @@ class Stepper(eqx.Module):
         PORATION_NEWTON Newton iterations on phi from the solve at the resting conductance ``resting``
         (the pores' conductance linearised node by node: g + phi dg/dphi on the diagonal), each taken
         only where the pores conduct more than poration.COUPLING_FLOOR (else the resting solve stands,
-        as without poration). The test sits inside the static loop: a conditional around the whole
-        loop made every step 30 % slower on the CPU backend even when not taken, the test inside
-        costs nothing measurable (benchmarks/poration.py, section 3)."""
+        as without poration). The test sits inside the static loop, not around it: on the CPU backend
+        a conditional around the whole loop slowed every step even when not taken (the cost of
+        poration below threshold: benchmarks/poration.py, section 3)."""
         poration, g_rest = self.physics.poration, self.physics.conductance
         coupled = poration.is_coupled(pores_hat)
 
