@@ -1,4 +1,4 @@
-"""Command-line interface: ``jaxves presets | init | run | plot | compare | sweep``.
+"""Command-line interface: ``jaxves presets | init | run | plot | compare | sweep | fit``.
 
     jaxves presets [-v]
     jaxves init [FILE.toml] [--scene up|dc|bp|two-step|ac|exponential|waveform|poration|lab] [--overwrite]
@@ -9,6 +9,8 @@
     jaxves compare A.nc B.nc ... --out FILE.png [--labels A B ...]
     jaxves sweep --out FILE.nc [--config SWEEP.toml] [--pulse up|bp|dc --beta-range LO HI --width-range LO HI
                  --nbeta K --nwidth K --n N --dt DT --devices D --plot FILE.png ...]
+    jaxves fit DATA.csv --config SETUP.toml --free kappa_b,C_m --out DIR [--signal S --sigma S --starts K
+               --bound NAME=LO:HI --n N --dt DT --overwrite]
 
 ``python -m jaxves`` is the same program. Exit codes: 0 success, 1 the run went
 unstable or the figures failed (the data file is still written; for a sweep:
@@ -38,7 +40,7 @@ import warnings
 import equinox as eqx
 import numpy as np
 
-from . import driver, io, plot, poration, presets, pulses, quantities, runtime, shapes, sweep, waveforms
+from . import driver, inference, io, plot, poration, presets, pulses, quantities, runtime, shapes, sweep, waveforms
 from ._checks import format_interval, in_range
 from .config import (CHOICES, FIELD_TYPES, N_MULTIPLE, NUMERICS_FIELDS, PHYSICS_FIELDS, RANGES, Numerics, Physics,
                      field_problem)
@@ -974,6 +976,95 @@ def cmd_run(args) -> int:
     return rc
 
 
+def _fit_inputs(args):
+    """(Measurement, Setting, free names, bounds) of ``jaxves fit``'s arguments (ConfigError/UsageError)."""
+    spec = apply_options(load_config(args.config), args)
+    if spec.dimensional is None:
+        raise ConfigError(f"{args.config}: a fit needs the known setup in SI units: a [dimensional] section")
+    if spec.poration is not None:
+        raise ConfigError(f"{args.config}: fits with [poration] are not supported; drop the section")
+    try:
+        data = inference.Measurement.from_csv(args.data, signal=args.signal)
+        if args.sigma is not None:
+            data = dataclasses.replace(data, sigma=quantities.to_si("--sigma", args.sigma,
+                                                                     inference.SIGNALS[data.signal][0]))
+    except (OSError, ValueError) as e:
+        raise UsageError(f"data file: {e}") from None
+    setup = spec.dimensional
+    pulse = waveforms.stretch_time(spec.pulse, setup.t_c)  # the config's times (t_c) in seconds
+    setting = inference.Setting(setup=setup, nu=float(spec.physics.nu), pulse=pulse, numerics=spec.numerics,
+                                start=spec.start, branch=spec.branch)
+    free = [name.strip() for name in args.free.split(",") if name.strip()]
+    bounds = {}
+    for item in args.bound or ():
+        name, _, rng = item.partition("=")
+        lo, _, hi = rng.partition(":")
+        name = inference.FREE_ALIASES.get(name.strip(), name.strip())
+        if name not in inference.FREE or not lo or not hi:
+            raise UsageError(f"--bound {item!r}: expected NAME=LO:HI with NAME one of {', '.join(inference.FREE)}")
+        bounds[name] = tuple(quantities.to_si(f"--bound {name}", v.strip(), inference.FREE[name]) for v in (lo, hi))
+    return data, setting, free, bounds
+
+
+def fitted_spec(report, setting, measurement, name: str) -> RunSpec:
+    """The RunSpec of the fitted run: the setup at the estimates, the pulse in t_c, to the last data time."""
+    x = report.estimates
+    setup = setting.setup.replace(**{k: v for k, (v, _) in x.items() if k != "t0"})
+    t0 = x.get("t0", (0.0, 0.0))[0]
+    physics = Physics(**setup.to_physics(setting.nu))
+    return RunSpec(name=name, physics=physics, pulse=waveforms.stretch_time(setting.pulse, 1.0 / setup.t_c),
+                   t_end=(float(measurement.times[-1]) - t0) / setup.t_c, numerics=setting.numerics,
+                   start=setting.start, branch=setting.branch, dimensional=setup, source="jaxves fit")
+
+
+def cmd_fit(args) -> int:
+    data, setting, free, bounds = _fit_inputs(args)
+    out_json = os.path.join(args.out, "fit.json")
+    if os.path.exists(out_json) and not args.overwrite:
+        raise UsageError(f"{out_json} exists; pass --overwrite to replace it (or --out for another folder)")
+    err = sys.stderr
+    print(f"jaxves fit {args.data}: {data.size} points of {data.signal}, free {', '.join(free)}, "
+          f"n = {setting.numerics.n}, dt = {setting.numerics.dt:g}; the first iteration includes compilation",
+          file=err)
+    try:
+        with warnings.catch_warnings(record=True):
+            report = inference.fit(data, setting, free, bounds=bounds or None, starts=args.starts, seed=args.seed)
+    except ValueError as e:
+        raise UsageError(str(e)) from None
+    os.makedirs(args.out, exist_ok=True)
+    spec = fitted_spec(report, setting, data, "fit")
+    t0 = report.estimates.get("t0", (0.0, 0.0))[0]
+    result = driver.simulate(initial_shape(spec), spec.physics, spec.pulse, spec.t_end, spec.numerics,
+                             auto_save_every(spec.t_end, spec.numerics.dt), throw=False)
+    nc = os.path.join(args.out, "fit.nc")
+    io.save(result, nc, **_save_kwargs(spec))
+    curve = (np.asarray(result.t) * spec.dimensional.t_c + t0, np.asarray(_signal_of(result, data.signal, spec)))
+    png = plot.fit_figure(report, data, os.path.join(args.out, "fit.png"), curve=curve)
+    record = report.to_json() | {"data": os.path.abspath(args.data), "config": os.path.abspath(args.config),
+                                 "signal": data.signal, "points": data.size,
+                                 "numerics": {"n": setting.numerics.n, "dt": setting.numerics.dt}}
+    from ._atomic import replace_atomically
+    replace_atomically(out_json, lambda tmp: open(tmp, "w").write(json.dumps(record, indent=2) + "\n"))
+    for name, (value, sigma) in report.estimates.items():
+        print(f"{name} = {value:.6g} +- {sigma:.3g} {inference.FREE[name]}")
+    print(f"chi2 = {report.chi2:.4g} for {report.dof} degrees of freedom; {report.simulations} simulations in "
+          f"{report.wall_time:.1f} s")
+    for note in report.warnings:
+        print(f"warning: {note}", file=err)
+    print("Files: " + ", ".join([out_json, png, nc]))
+    return 0 if report.converged and result.status == 0 else 1
+
+
+def _signal_of(result, signal: str, spec: RunSpec):
+    """The measured signal of a Result at every step (aspect ratio, deformation or pole TMP in volts)."""
+    ar = np.asarray(result.aspect_ratio)
+    if signal == "aspect_ratio":
+        return ar
+    if signal == "deformation":
+        return (ar - 1.0) / (ar + 1.0)
+    return np.asarray(result.tmp_pole) * spec.dimensional.potential_scale
+
+
 #: the scenes of jaxves init: name -> (what it shows, the configuration it writes out in full)
 SCENES = {
     "up": ("UP(2 t_m), a unipolar pulse at beta = 2: prolate-oblate-prolate-oblate (the seed's preset up-2tm)",
@@ -1285,10 +1376,41 @@ def build_parser(sweep_config=None) -> argparse.ArgumentParser:
     p.add_argument("results", nargs="+", metavar="RESULT.nc")
     p.add_argument("--out", required=True, metavar="FILE.png", help="output figure (png, pdf, svg)")
     p.add_argument("--labels", nargs="+", metavar="LABEL", help="legend labels, one per file")
+    _fit_parser(sub)
     p = _sweep_parser(sub)
     if sweep_config is not None:
         p.set_defaults(**sweep_defaults(sweep_config, p))
     return parser
+
+
+def _fit_parser(sub):
+    p = sub.add_parser(
+        "fit", help="fit membrane properties to a measured time series (jaxves.inference)",
+        description="Least-squares fit (Levenberg-Marquardt on the exact Jacobian) of free physical parameters to "
+                    "a CSV of aspect ratio (or deformation, or pole TMP) against time; writes DIR/fit.json "
+                    "(estimates with sigma in SI, correlations, misfit, simulations), DIR/fit.png and DIR/fit.nc.",
+        epilog="Example: jaxves fit ar.csv --config examples/up-2tm-lab.toml --free kappa_b,C_m --out fit")
+    p.add_argument("data", metavar="DATA.csv", help="header with a time column naming its unit (t_s, 't [ms]'), "
+                                                   "a signal column (aspect_ratio, deformation, 'tmp_pole [V]'), "
+                                                   "optionally sigma")
+    p.add_argument("--config", required=True, metavar="SETUP.toml",
+                   help="the known setup ([dimensional]: the start values of the free parameters), pulse, numerics")
+    p.add_argument("--free", required=True, metavar="NAMES",
+                   help=f"comma-separated free parameters: {', '.join(inference.FREE)}")
+    p.add_argument("--signal", choices=tuple(inference.SIGNALS), help="the column to fit (where several are present)")
+    p.add_argument("--sigma", metavar="S", help="noise level of every point (default: the CSV's sigma column, "
+                                                 "else estimated from the residuals)")
+    p.add_argument("--bound", action="append", metavar="NAME=LO:HI",
+                   help="bounds of a free parameter in SI or as quantities ('kappa_b=1e-19:1e-17'); default a "
+                        "factor 10 around the start")
+    p.add_argument("--starts", type=int, default=1, help="number of starts (default 1)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the extra starts")
+    for key in ("n", "dt", "scheme"):
+        _field_option(p, key)
+    p.add_argument("--out", required=True, metavar="DIR")
+    p.add_argument("--overwrite", action="store_true", help="replace DIR/fit.json if it exists")
+    p.set_defaults(t_end=None, save_every=None, name=None)  # the run options that apply_options reads
+    return p
 
 
 def _sweep_parser(sub):
@@ -1345,7 +1467,7 @@ def main(argv=None) -> int:
         parser.print_help(sys.stderr)
         return 2
     commands = {"presets": cmd_presets, "init": cmd_init, "run": cmd_run, "plot": cmd_plot, "compare": cmd_compare,
-                "sweep": cmd_sweep}
+                "sweep": cmd_sweep, "fit": cmd_fit}
     try:
         if args.command == "sweep" and args.config is not None:  # its file gives the defaults; options win
             args = build_parser(sweep_config=args.config).parse_args(argv)

@@ -793,6 +793,34 @@ SEQUENCE_COLOURS = {
 KIND_COLOURS = {"prolate": "#4c72b0", "oblate": "#dd8452", "failed": "#000000"}
 
 
+def fit_figure(report, measurement, path, *, curve=None, title=None, dpi=200):
+    """Data against the fitted model (with error bars of the noise level) and the residuals below, for a
+    ``jaxves.inference.FitReport``; ``curve``: (times [s], values) of the fitted run on a fine grid."""
+    from .inference import FREE, SIGNALS
+
+    unit, label = SIGNALS[measurement.signal]
+    t = np.asarray(measurement.times)
+    scale, t_unit = (1e3, "ms") if t[-1] < 10 else (1.0, "s")
+    with _style():
+        fig = _figure((6.4, 5.2))
+        top, bottom = fig.subplots(2, 1, sharex=True, height_ratios=(3, 1))
+        top.errorbar(t * scale, measurement.values, yerr=report.noise, fmt="o", ms=2.5, lw=0.6, color="0.35",
+                     label="data" + (" (noise estimated)" if report.noise_estimated else ""))
+        if curve is not None:
+            top.plot(np.asarray(curve[0]) * scale, curve[1], color="C0", lw=1.4, label="fitted model")
+        else:
+            top.plot(t * scale, report.model, color="C0", lw=1.4, label="fitted model")
+        fitted = ", ".join(f"{n} = {v:.4g} +- {s:.2g} {FREE[n]}" for n, (v, s) in report.estimates.items())
+        top.set_ylabel(label + ("" if unit == "1" else f" [{unit}]"))
+        top.set_title(title or fitted, fontsize=8)
+        top.legend(loc="best", fontsize=8)
+        bottom.axhline(0.0, color="0.5", lw=0.8)
+        bottom.plot(t * scale, report.residuals, "o", ms=2.5, color="C3")
+        bottom.set_ylabel("data - model")
+        bottom.set_xlabel(f"t [{t_unit}]")
+        return _savefig(fig, path, dpi)
+
+
 def _categories(g, var: str):
     """Category of every member: ``var`` ('failed' where status != 0, 'not computed' where done != 1)."""
     cats = np.asarray(g[var].values, dtype=object)

@@ -37,7 +37,7 @@ from . import stepping
 from .pulses import Pulse
 
 __all__ = ["Sine", "Decay", "Sampled", "Constant", "Drive", "Sum", "Product", "as_drive", "to_spec", "from_spec",
-           "split_carrier"]
+           "split_carrier", "stretch_time"]
 
 
 class _Algebra:
@@ -313,6 +313,32 @@ def split_carrier(drive):
     for p in others[1:]:
         envelope = Product(envelope, p)
     return envelope, sines[0].frequency
+
+
+def stretch_time(drive, factor):
+    """The pulse or drive on a time axis stretched by ``factor``: e'(t) = e(t / factor) (every switch
+    time, decay time and sample time times factor, every frequency over it). ``factor`` may be traced
+    (a fit that moves t_c = a C_m / sigma_e rescales a pulse given in seconds); a pulse's rise time is
+    static, so with a rise time the factor must be concrete."""
+    if isinstance(drive, Pulse):
+        if drive.rise_time and not is_concrete(factor):
+            raise ValueError("stretch_time: a pulse with a rise time (static) needs a concrete factor; "
+                             "use rise_time = 0 to fit parameters that change t_c = a C_m / sigma_e")
+        rise = drive.rise_time * float(factor) if drive.rise_time else 0.0
+        return Pulse(drive.switch_times * factor, drive.levels, rise, drive.kind)
+    if isinstance(drive, Sine):
+        return Sine(drive.frequency / factor, drive.phase)
+    if isinstance(drive, Decay):
+        return Decay(drive.tau * factor)
+    if isinstance(drive, Sampled):
+        return Sampled(drive.times * factor, drive.values)
+    if isinstance(drive, Constant):
+        return drive
+    if isinstance(drive, _PulseFactor):
+        return _PulseFactor(stretch_time(drive.pulse, factor))
+    if isinstance(drive, Drive):
+        return type(drive)(stretch_time(drive.a, factor), stretch_time(drive.b, factor))
+    raise TypeError(f"stretch_time: not a pulse or drive: {type(drive).__name__}")
 
 
 def _step_value(part, t0, t1):

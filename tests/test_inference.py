@@ -1,0 +1,164 @@
+"""jaxves.inference: data checks, the time stretch of pulses, the fit's Jacobian against central
+differences, recovery of known parameters (and their uncertainties) from synthetic data, the AC
+capacitance method, and ``jaxves fit``."""
+import json
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxves import Numerics, cli, inference, pulses, theory, units, waveforms
+
+SETUP = units.seed_typical().replace(kappa_b=1e-18, E0=units.kv_per_cm(0.16803))  # chi = 0.01, beta = 2
+TRUTH = {"kappa_b": 1e-18, "C_m": 1e-2}
+# a short unipolar pulse and the relaxation after it, at a coarse resolution (the fit and the synthetic
+# data use the same discretisation: what is tested is the estimator, not the discretisation error)
+NUMERICS = Numerics(n=12, dt=0.2)
+PULSE = pulses.unipolar(0.0525)  # 52.5 ms = t_m / 2
+TIMES = np.linspace(0.004, 0.2, 40)
+
+
+def _setting(**changes):
+    return inference.Setting(SETUP.replace(**changes), 0.9, PULSE, NUMERICS)
+
+
+# ----------------------------------------------------------------------------
+# bad data and bad requests: refused before any compilation, naming the problem
+# ----------------------------------------------------------------------------
+@pytest.mark.parametrize("times, values, message", [
+    ([0.0, 0.2, 0.1], [1.0, 1.1, 1.2], "sorted"),
+    ([0.0, 0.1, 0.1], [1.0, 1.1, 1.2], "duplicate time"),
+    ([0.0, 0.1, 0.2], [1.0, np.nan, 1.2], "values has a non-finite value"),
+    ([0.0, np.inf, 0.2], [1.0, 1.1, 1.2], "times has a non-finite value"),
+    ([0.0, 0.1], [1.0, 1.1, 1.2], "same length"),
+])
+def test_bad_data_is_refused(times, values, message):
+    with pytest.raises(ValueError, match=message):
+        inference.Measurement(times, values)
+
+
+def test_bad_noise_and_signal_are_refused():
+    with pytest.raises(ValueError, match="sigma"):
+        inference.Measurement([0.0, 0.1, 0.2], [1.0, 1.1, 1.2], sigma=[0.01, 0.0, 0.01])
+    with pytest.raises(ValueError, match="signal"):
+        inference.Measurement([0.0, 0.1, 0.2], [1.0, 1.1, 1.2], signal="length")
+
+
+def test_bad_fit_requests_are_refused_before_compiling():
+    data = inference.Measurement([0.0, 0.1, 0.2], [1.0, 1.1, 1.2])
+    setting = _setting()
+    with pytest.raises(ValueError, match="unknown free parameter 'stiffness'"):
+        inference.fit(data, setting, ["stiffness"])
+    with pytest.raises(ValueError, match="3 data points cannot determine 3 free parameters"):
+        inference.fit(data, setting, ["kappa_b", "C_m", "sigma_e"])
+    with pytest.raises(ValueError, match="bounds of kappa_b"):
+        inference.fit(data, setting, ["kappa_b"], bounds={"kappa_b": (2e-18, 1e-18)})
+    with pytest.raises(ValueError, match="not inside its bounds"):
+        inference.fit(data, setting, ["kappa_b"], start={"kappa_b": 1e-16})
+    with pytest.raises(ValueError, match="given twice"):
+        inference.fit(data, setting, ["kappa", "kappa_b"])
+
+
+def test_csv_reading_converts_units_and_refuses_unitless_times(tmp_path):
+    good = tmp_path / "good.csv"
+    good.write_text("# a comment\nt [ms], aspect_ratio, sigma\n0, 1.2, 0.01\n10, 1.3, 0.02\n20, 1.25, 0.01\n")
+    data = inference.Measurement.from_csv(good)
+    np.testing.assert_allclose(data.times, [0.0, 0.01, 0.02], rtol=1e-15)
+    np.testing.assert_allclose(data.sigma, [0.01, 0.02, 0.01])
+    assert data.signal == "aspect_ratio"
+    volts = tmp_path / "tmp.csv"
+    volts.write_text("t_us,tmp_pole [mV]\n0,0\n5,120\n10,200\n")
+    data = inference.Measurement.from_csv(volts)
+    np.testing.assert_allclose(data.times, [0.0, 5e-6, 1e-5], rtol=1e-15)
+    np.testing.assert_allclose(data.values, [0.0, 0.12, 0.2], rtol=1e-15)
+    bare = tmp_path / "bare.csv"
+    bare.write_text("t,aspect_ratio\n0,1.2\n1,1.3\n")
+    with pytest.raises(ValueError, match="has no unit"):
+        inference.Measurement.from_csv(bare)
+    none = tmp_path / "none.csv"
+    none.write_text("t_s,length\n0,1.2\n1,1.3\n")
+    with pytest.raises(ValueError, match="signal column"):
+        inference.Measurement.from_csv(none)
+
+
+# ----------------------------------------------------------------------------
+# the time stretch of pulses and drives (a fit of C_m moves t_c)
+# ----------------------------------------------------------------------------
+@pytest.mark.parametrize("drive", [
+    pulses.two_step(1.0, 2.0, 0.4),
+    pulses.ac(3.0, width=1.5),
+    pulses.exponential(0.7),
+    pulses.waveform([0.0, 0.5, 1.0, 2.0], [0.0, 1.0, 0.3, 0.0]),
+    pulses.unipolar(1.0) * 0.5 + waveforms.Sine(2.0),
+])
+def test_stretch_time_is_a_change_of_the_time_axis(drive):
+    t = np.linspace(0.0, 4.0, 97) + 1e-3  # off the switch times
+    stretched = waveforms.stretch_time(drive, 2.5)
+    np.testing.assert_allclose(np.asarray(stretched.amplitude(2.5 * t)), np.asarray(drive.amplitude(t)),
+                               rtol=1e-12, atol=1e-12)
+
+
+def test_stretch_time_with_a_rise_time_needs_a_concrete_factor():
+    pulse = pulses.unipolar(1.0, rise_time=0.1)
+    np.testing.assert_allclose(float(waveforms.stretch_time(pulse, 2.0).rise_time), 0.2)
+    with pytest.raises(ValueError, match="rise time"):
+        jax.jit(lambda f: waveforms.stretch_time(pulse, f).switch_times)(2.0)
+
+
+# ----------------------------------------------------------------------------
+# the model, its Jacobian and the fit
+# ----------------------------------------------------------------------------
+def test_model_jacobian_matches_central_differences():
+    """d AR(t_i) / d log x for kappa_b and C_m (which moves t_c, beta and chi): jacfwd through the solver
+    against central differences of step 1e-5 (truncation ~1e-10 relative; the tolerance 1e-6 of the
+    largest entry leaves room for the round-off of the difference quotient, ~1e-11 / 1e-5)."""
+    setting = _setting()
+    names = ("kappa_b", "C_m")
+    n_steps, _ = inference._plan(setting, TRUTH, TIMES)
+
+    def model(s):
+        return inference.model_values(setting, {n: jnp.exp(s[i]) for i, n in enumerate(names)}, TIMES,
+                                      n_steps=n_steps)[0]
+
+    s0 = jnp.log(jnp.array([TRUTH[n] for n in names]))
+    jac = np.asarray(jax.jit(jax.jacfwd(model))(s0))
+    f = jax.jit(model)
+    h = 1e-5
+    fd = np.stack([(np.asarray(f(s0.at[j].add(h))) - np.asarray(f(s0.at[j].add(-h)))) / (2 * h)
+                   for j in range(len(names))], axis=1)
+    assert np.max(np.abs(jac)) > 1e-2  # the data do depend on both
+    np.testing.assert_allclose(jac, fd, rtol=0, atol=1e-6 * np.max(np.abs(jac)))
+
+
+def test_capacitance_from_the_switch_frequency_inverts_the_closed_form():
+    """f_c = omega_c t_c / (2 pi t_c) with t_c = a C_m / sigma_e and, for eps_r = 1, omega_c t_c =
+    sigma_r / sqrt((1 - sigma_r)(3 + sigma_r)) (Salipante et al. 2012): C_m back to 1e-12."""
+    setup = units.seed_typical(sigma_e=1e-4, sigma_r=0.5)
+    omega_tc = 0.5 / math.sqrt(0.5 * 3.5)
+    f_c = omega_tc / (2 * math.pi * setup.t_c)
+    c_m, sigma = inference.capacitance_from_switch_frequency(f_c, setup, sigma_f=0.05 * f_c)
+    assert c_m == pytest.approx(setup.C_m, rel=1e-12)
+    assert sigma == pytest.approx(0.05 * setup.C_m, rel=1e-12)
+    with pytest.raises(ValueError, match="no prolate-oblate switch"):
+        inference.capacitance_from_switch_frequency(100.0, units.seed_typical(sigma_r=2.0))
+
+
+def test_switch_frequency_from_a_scan_and_its_uncertainty():
+    """Steady aspect ratios of a scan, AR = 1 + 0.08 ln(f_c / f) + noise: the crossing back to 1e-12
+    without noise; with noise 0.004 the reported sigma_f matches the spread of 400 noisy scans (a
+    brute-force reference) to 15 % (the spread of a 400-sample standard deviation is ~3.5 %, the linear
+    error propagation is first order in sigma / slope)."""
+    f = np.geomspace(1e3, 1e6, 13)
+    f_c = 2.7e4
+    ar = 1.0 + 0.08 * np.log(f_c / f)
+    est, _ = inference.switch_frequency_from_scan(f, ar)
+    assert est == pytest.approx(f_c, rel=1e-12)
+    rng = np.random.default_rng(3)
+    draws = [inference.switch_frequency_from_scan(f, ar + 0.004 * rng.standard_normal(f.size), sigma=0.004)
+             for _ in range(400)]
+    estimates, sigmas = np.array([d[0] for d in draws]), np.array([d[1] for d in draws])
+    assert np.std(estimates) == pytest.approx(np.median(sigmas), rel=0.15)
+    with pytest.raises(ValueError, match="does not cross 1"):
+        inference.switch_frequency_from_scan(f, 1.0 + 0.01 + 0 * f)
