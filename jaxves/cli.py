@@ -976,9 +976,17 @@ def cmd_run(args) -> int:
     return rc
 
 
+def load_fit_config(path) -> RunSpec:
+    """The RunSpec of a fit's configuration: a run configuration whose [run] t_end may be left out (a fit
+    runs to its last data time)."""
+    data = _read_toml(path)
+    data.setdefault("run", {}).setdefault("t_end", 1.0)
+    return spec_from_config(data, name="fit", source=os.fspath(path))
+
+
 def _fit_inputs(args):
     """(Measurement, Setting, free names, bounds) of ``jaxves fit``'s arguments (ConfigError/UsageError)."""
-    spec = apply_options(load_config(args.config), args)
+    spec = apply_options(load_fit_config(args.config), args)
     if spec.dimensional is None:
         raise ConfigError(f"{args.config}: a fit needs the known setup in SI units: a [dimensional] section")
     if spec.poration is not None:

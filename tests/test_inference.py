@@ -162,3 +162,65 @@ def test_switch_frequency_from_a_scan_and_its_uncertainty():
     assert np.std(estimates) == pytest.approx(np.median(sigmas), rel=0.15)
     with pytest.raises(ValueError, match="does not cross 1"):
         inference.switch_frequency_from_scan(f, 1.0 + 0.01 + 0 * f)
+
+
+CONFIG = """
+[dimensional]
+nu = 0.9
+a = "10 um"
+mu_e = "1 mPa*s"
+sigma_e = "10 uS/m"
+sigma_r = 0.1
+eps_e = 80
+eps_r = 1
+C_m = "0.8 uF/cm^2"      # the start of the fit (truth 1 uF/cm^2)
+kappa_b = "1.6e-18 J"    # the start of the fit (truth 1e-18 J)
+E0 = "0.16803 kV/cm"
+
+[pulse]
+kind = "unipolar"
+width = "52.5 ms"
+
+[numerics]
+n = 12
+dt = 0.2
+"""
+
+
+def test_jaxves_fit_recovers_known_parameters_with_their_uncertainties(tmp_path, capsys):
+    """`jaxves fit` on synthetic data made with known kappa_b and C_m plus noise 0.01 (seeded), at the
+    fit's own discretisation: both estimates within 3 sigma of the truth (a 3-sigma test fails by chance
+    in 0.3 % of seeds; the coverage over 20 seeds is in benchmarks/inference.py), the Hessian sigmas
+    of the right size (kappa_b ~ 28 %, C_m ~ 2 % from the linearised misfit: between 1/3 and 3x of a
+    brute-force estimate, the scatter of the estimates over seeds measured there), the strong positive
+    correlation of the two (both slow the relaxation), and the files."""
+    config = tmp_path / "setup.toml"
+    config.write_text(CONFIG)
+    spec = cli.load_fit_config(config)
+    setting = inference.Setting(spec.dimensional, 0.9, waveforms.stretch_time(spec.pulse, spec.dimensional.t_c),
+                                spec.numerics)
+    n_steps, _ = inference._plan(setting, {k: setting.value(k) for k in TRUTH}, TIMES)
+    clean, status = inference.model_values(setting, TRUTH, TIMES, n_steps=n_steps)
+    assert int(status) == 0
+    noisy = np.asarray(clean) + 0.01 * np.random.default_rng(1).standard_normal(TIMES.size)
+    csv = tmp_path / "ar.csv"
+    csv.write_text("t [ms],aspect_ratio,sigma\n" + "".join(f"{float(t) * 1e3!r},{float(v)!r},0.01\n" for t, v in zip(TIMES, noisy)))
+    out = tmp_path / "fit"
+    rc = cli.main(["fit", str(csv), "--config", str(config), "--free", "kappa,C_m", "--out", str(out)])
+    captured = capsys.readouterr()
+    printed = captured.out
+    assert rc == 0, captured.err
+    record = json.loads((out / "fit.json").read_text())
+    est = record["estimates"]
+    for name, truth in TRUTH.items():
+        value, sigma = est[name]["value"], est[name]["sigma"]
+        assert abs(value - truth) < 3 * sigma, (name, value, sigma)
+    assert 0.08 < est["kappa_b"]["sigma"] / TRUTH["kappa_b"] < 0.9
+    assert 0.007 < est["C_m"]["sigma"] / TRUTH["C_m"] < 0.07
+    assert est["kappa_b"]["unit"] == "J" and est["C_m"]["unit"] == units.UNITS["C_m"]
+    assert record["correlations"]["names"] == ["kappa_b", "C_m"]
+    assert 0.5 < record["correlations"]["matrix"][0][1] < 1.0
+    assert record["misfit"]["dof"] == TIMES.size - 2 and record["simulations"] > 2
+    assert 0.5 < record["misfit"]["reduced_chi2"] < 1.6  # chi2 / dof of 38 points: 1 +- 0.23 (1 sigma)
+    assert (out / "fit.png").stat().st_size > 1000 and (out / "fit.nc").exists()
+    assert "kappa_b = " in printed and "+-" in printed
