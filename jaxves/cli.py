@@ -1017,9 +1017,9 @@ def _fit_inputs(args):
 def fitted_spec(report, setting, measurement, name: str) -> RunSpec:
     """The RunSpec of the fitted run: the setup at the estimates, the pulse in t_c, to the last data time."""
     x = report.estimates
-    setup = setting.setup.replace(**{k: v for k, (v, _) in x.items() if k != "t0"})
+    setup = setting.setup.replace(**{k: v for k, (v, _) in x.items() if k not in inference.LINEAR})
     t0 = x.get("t0", (0.0, 0.0))[0]
-    physics = Physics(**setup.to_physics(setting.nu))
+    physics = Physics(**setup.to_physics(x.get("nu", (setting.nu, 0.0))[0]))
     return RunSpec(name=name, physics=physics, pulse=waveforms.stretch_time(setting.pulse, 1.0 / setup.t_c),
                    t_end=(float(measurement.times[-1]) - t0) / setup.t_c, numerics=setting.numerics,
                    start=setting.start, branch=setting.branch, dimensional=setup, source="jaxves fit")

@@ -44,8 +44,8 @@ import optimistix as optx
 from . import quantities, theory
 from ._checks import require_x64
 from .config import Numerics, Physics
-from .geometry import Shape
-from .shapes import initial_shape
+from .geometry import Shape, with_resolution
+from .shapes import INITIAL_SHAPE_N, initial_shape, stress_free_shape
 from .solver import SaveAt, plan_steps, solve
 from .units import UNITS, DimensionalSetup
 from .waveforms import stretch_time
@@ -54,8 +54,11 @@ __all__ = ["FREE", "SIGNALS", "Measurement", "Setting", "FitReport", "fit", "mod
            "capacitance_from_switch_frequency", "switch_frequency_from_scan", "NotIdentifiableWarning"]
 
 #: parameters a fit may free: name -> SI unit. The setup's fields (``jaxves.units.UNITS``) that the
-#: model depends on, and t0 [s], the time of the pulse's start on the data's clock.
-FREE = {**{k: UNITS[k] for k in ("kappa_b", "C_m", "sigma_e", "sigma_i", "mu_e", "mu_i", "a")}, "t0": "s"}
+#: model depends on, the reduced volume nu (it sets the initial stress-free shape) and t0 [s], the time of
+#: the pulse's start on the data's clock.
+FREE = {**{k: UNITS[k] for k in ("kappa_b", "C_m", "sigma_e", "sigma_i", "mu_e", "mu_i", "a")}, "nu": "1", "t0": "s"}
+#: free parameters fitted on a linear scale (the others in log x)
+LINEAR = ("nu", "t0")
 #: other names accepted for them
 FREE_ALIASES = {"kappa": "kappa_b", "Cm": "C_m", "radius": "a"}
 #: measured signals: name -> (unit, description)
@@ -227,18 +230,33 @@ class Setting(eqx.Module):
         self.shape = initial_shape(self.nu, self.numerics.n, start, branch)
 
     def value(self, name: str) -> float:
-        """The setup's value of a free parameter (t0: 0)."""
-        return 0.0 if name == "t0" else float(getattr(self.setup, name if name != "mu_i" else "mu_i_value"))
+        """The setting's value of a free parameter (t0: 0)."""
+        if name in LINEAR:
+            return 0.0 if name == "t0" else self.nu
+        return float(getattr(self.setup, name if name != "mu_i" else "mu_i_value"))
 
 
 def _physics(setting: Setting, x: Mapping):
     """(Physics, t_c [s]) at the SI values x of the free parameters."""
-    changes = {k: v for k, v in x.items() if k != "t0"}
-    setup = setting.setup.replace(**changes)
-    groups = setup.to_physics(setting.nu)
+    setup = _setup_at(setting, x)
+    groups = setup.to_physics(x.get("nu", setting.nu))
     if setting.setup.mu_i is None and "mu_i" not in x:
         groups["lam"] = 1.0  # equal viscosities stay exactly so (the program without the double layer)
     return Physics(**groups), setup.t_c
+
+
+def _setup_at(setting: Setting, x: Mapping) -> DimensionalSetup:
+    """The setup with the free setup fields of x."""
+    return setting.setup.replace(**{k: v for k, v in x.items() if k not in LINEAR})
+
+
+def _initial_shape(setting: Setting, x: Mapping) -> Shape:
+    """The initial shape: the setting's, or with nu free the stress-free shape at x['nu'] (differentiable
+    through its implicit Newton solve, ``shapes.solve_stress_free``)."""
+    if "nu" not in x:
+        return setting.shape
+    shape = stress_free_shape(x["nu"], setting.branch, n=max(setting.numerics.n, INITIAL_SHAPE_N))
+    return with_resolution(shape, setting.numerics.n)
 
 
 def model_values(setting: Setting, x: Mapping, times, signal: str = "aspect_ratio", n_steps=None):
@@ -251,14 +269,13 @@ def model_values(setting: Setting, x: Mapping, times, signal: str = "aspect_rati
     t0 = x.get("t0", 0.0)
     ts = jnp.maximum((jnp.asarray(times) - t0) / t_c, 0.0)
     pulse = stretch_time(setting.pulse, 1.0 / t_c)
-    sol = solve(setting.shape, physics, pulse, ts[-1], setting.numerics, SaveAt(ts=ts), n_steps=n_steps)
+    sol = solve(_initial_shape(setting, x), physics, pulse, ts[-1], setting.numerics, SaveAt(ts=ts), n_steps=n_steps)
     if signal == "aspect_ratio":
         return sol.ys["aspect_ratio"], sol.status
     if signal == "deformation":
         ar = sol.ys["aspect_ratio"]
         return (ar - 1.0) / (ar + 1.0), sol.status
-    return sol.ys["tmp_pole"] * setting.setup.replace(**{k: v for k, v in x.items() if k != "t0"}).potential_scale, \
-        sol.status
+    return sol.ys["tmp_pole"] * _setup_at(setting, x).potential_scale, sol.status
 
 
 def _plan(setting: Setting, x: Mapping, times, margin: float = 1.5):
@@ -283,6 +300,9 @@ def _check_free(free, setting: Setting, measurement: Measurement) -> tuple:
         names.append(name)
     if not names:
         raise ValueError("fit: name at least one free parameter")
+    if "nu" in names and setting.start != "stress-free":
+        raise ValueError("fit: nu can be fitted from the stress-free initial shape only (start = 'stress-free'), "
+                         f"got start = {setting.start!r}")
     if measurement.size <= len(names):
         raise ValueError(f"fit: {measurement.size} data points cannot determine {len(names)} free parameters "
                          "(need more points than parameters)")
@@ -290,17 +310,19 @@ def _check_free(free, setting: Setting, measurement: Measurement) -> tuple:
 
 
 def _bounds(names, setting: Setting, measurement: Measurement, bounds: Mapping | None) -> dict:
-    """name -> (lo, hi) in SI: given, or a factor 10 around the setup's value (t0: +- a quarter of the record)."""
+    """name -> (lo, hi) in SI: given, or a factor 10 around the setup's value (t0: +- a quarter of the record;
+    nu: [nu - 0.1, nu + 0.09] within the valid range)."""
     span = float(measurement.times[-1] - measurement.times[0])
     out = {}
     for name in names:
         v = setting.value(name)
-        default = (-0.25 * span, 0.25 * span) if name == "t0" else (v / 10.0, v * 10.0)
+        default = {"t0": (-0.25 * span, 0.25 * span),
+                   "nu": (max(v - 0.1, 0.55), min(v + 0.09, 0.995))}.get(name, (v / 10.0, v * 10.0))
         lo, hi = (bounds or {}).get(name, default)
         lo, hi = float(lo), float(hi)
-        if not (lo < hi) or (name != "t0" and lo <= 0):
-            raise ValueError(f"fit: bounds of {name} must be 0 < lo < hi (got ({lo!r}, {hi!r}))"
-                             if name != "t0" else f"fit: bounds of t0 must be lo < hi (got ({lo!r}, {hi!r}))")
+        if not (lo < hi) or (name not in LINEAR and lo <= 0) or (name == "nu" and not (0.5 < lo and hi < 1.0)):
+            valid = {"t0": "lo < hi", "nu": "0.5 < lo < hi < 1"}.get(name, "0 < lo < hi")
+            raise ValueError(f"fit: bounds of {name} must be {valid} (got ({lo!r}, {hi!r}))")
         out[name] = (lo, hi)
     for name in bounds or {}:
         if FREE_ALIASES.get(name, name) not in out:
@@ -309,8 +331,8 @@ def _bounds(names, setting: Setting, measurement: Measurement, bounds: Mapping |
 
 
 def _scale(name):
-    """(to_s, from_s): x <-> s, log x for positive parameters, x itself for t0."""
-    return (lambda x: x, lambda s: s) if name == "t0" else (jnp.log, jnp.exp)
+    """(to_s, from_s): x <-> s, log x for positive parameters, x itself for nu and t0."""
+    return (lambda x: x, lambda s: s) if name in LINEAR else (jnp.log, jnp.exp)
 
 
 def _to_x(u, names, bounds):
@@ -419,8 +441,8 @@ def fit(measurement: Measurement, setting: Setting, free, *, start: Mapping | No
     Arguments:
         measurement: the data; setting: what is known (its setup gives the start and the fixed values).
         free: names of ``FREE`` (or ``FREE_ALIASES``) to fit.
-        start: SI start values (default the setup's; t0: 0); bounds: name -> (lo, hi) SI (default a
-            factor 10 around the setup's value; t0 +- a quarter of the record).
+        start: SI start values (default the setting's; t0: 0); bounds: name -> (lo, hi) SI (default a
+            factor 10 around the setup's value; t0 +- a quarter of the record; nu -0.1 .. +0.09).
         starts: number of starts (the first at ``start``, the others log-uniform in the bounds, drawn
             with ``seed``); the lowest chi2 wins (for multimodal misfits).
         rtol: Levenberg-Marquardt's relative (and absolute, in the bounded variables) tolerance.
@@ -514,7 +536,7 @@ def _least_squares(u0, names, box, setting, signal, times, data, weights, rtol, 
 
 def _uncertainties(names, run: _Run, box, measurement) -> FitReport:
     """Covariance of the estimate from the Gauss-Newton Hessian (module docstring), from the Jacobian of the
-    weighted residuals in u carried to s = log x (t0: s = t0) by ds/du = (s_hi - s_lo) sigmoid'(u)."""
+    weighted residuals in u carried to s = log x (nu, t0: s = x) by ds/du = (s_hi - s_lo) sigmoid'(u)."""
     x = _concrete_x(jnp.asarray(run.u), names, box)
     s_range = np.array([float(_scale(n)[0](box[n][1]) - _scale(n)[0](box[n][0])) for n in names])
     sig = 1.0 / (1.0 + np.exp(-run.u))
@@ -531,7 +553,7 @@ def _uncertainties(names, run: _Run, box, measurement) -> FitReport:
     cov_s = (vt.T * inv**2) @ vt
     sig_s = np.sqrt(np.diag(cov_s))
     values_x = np.array([x[n] for n in names])
-    sigmas = np.array([sig_s[i] if n == "t0" else x[n] * sig_s[i] for i, n in enumerate(names)])
+    sigmas = np.array([sig_s[i] if n in LINEAR else x[n] * sig_s[i] for i, n in enumerate(names)])
     with np.errstate(invalid="ignore"):
         corr = cov_s / np.outer(sig_s, sig_s)
     notes = _identifiability(names, sv, vt, inv, measurement) + _at_bounds(names, x, box)
@@ -544,14 +566,14 @@ def _uncertainties(names, run: _Run, box, measurement) -> FitReport:
 
 def _identifiability(names, sv, vt, inv, measurement) -> list:
     """A note for every direction of J^T J known to worse than IDENTIFIABLE_LOG_SIGMA in log x (t0 in
-    fractions of the record), naming the parameters that make it up."""
+    fractions of the record, nu in units of 0.1), naming the parameters that make it up."""
     span = float(measurement.times[-1] - measurement.times[0])
-    scale = np.array([1.0 / span if n == "t0" else 1.0 for n in names])
+    scale = np.array([{"t0": 1.0 / span, "nu": 10.0}.get(n, 1.0) for n in names])
     notes = []
     for k in range(len(sv)):
         weakest = inv[k] * np.linalg.norm(vt[k] * scale)
         if weakest > IDENTIFIABLE_LOG_SIGMA or not np.isfinite(weakest):
-            parts = " ".join(f"{c:+.2f} {'t0' if n == 't0' else 'log ' + n}" for c, n in zip(vt[k], names)
+            parts = " ".join(f"{c:+.2f} {n if n in LINEAR else 'log ' + n}" for c, n in zip(vt[k], names)
                              if abs(c) > 0.1)
             notes.append(f"not identifiable from these data: the combination {parts} is determined only to "
                          f"+-{weakest:.3g} (a factor {math.exp(min(weakest, 50)):.3g}); fix one of its parameters "

@@ -6,8 +6,6 @@ compiled Jacobian of several objectives w.r.t. a switch time, a pulse amplitude,
 beta and chi.
 """
 import math
-import os
-import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -17,7 +15,9 @@ import pytest
 import jaxves
 from jaxves import design, pulses, units
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
+import notebook_checks as notebooks
+from notebook_checks import ROOT
+
 NOTEBOOK = ROOT / "notebooks" / "pulse_design.py"
 
 T_END = 4.0
@@ -245,76 +245,20 @@ def test_find_root_on_a_steep_sigmoid(mode):
 PAIRED = NOTEBOOK.with_suffix(".ipynb")  # the jupytext pair of NOTEBOOK, committed with a full run's outputs
 
 
-def _execute_notebook(tmp_path, smoke: bool, timeout: int):
-    jupytext = pytest.importorskip("jupytext")
-    nbformat = pytest.importorskip("nbformat")
-    nbclient = pytest.importorskip("nbclient")
-    nb = jupytext.read(NOTEBOOK)
-    env_backup = dict(os.environ)
-    os.environ["JAXVES_NOTEBOOK_SMOKE"] = "1" if smoke else "0"
-    os.environ["JAXVES_FIGURES"] = str(tmp_path / "figures") if smoke else str(ROOT / "notebooks" / "figures")
-    try:
-        client = nbclient.NotebookClient(nb, timeout=timeout, kernel_name="python3", record_timing=False,
-                                         resources={"metadata": {"path": str(NOTEBOOK.parent)}})
-        client.execute()
-    finally:
-        os.environ.clear()
-        os.environ.update(env_backup)
-    nbformat.validate(nb)
-    return nb
-
-
-def _outputs(nb, kinds):
-    """(cell source, output) of every code-cell output whose output_type is in ``kinds``."""
-    return [(c.source, o) for c in nb.cells if c.cell_type == "code" for o in c.get("outputs", [])
-            if o.get("output_type") in kinds]
-
-
-def _printed(nb):
-    return "\n".join(o.get("text", "") for _, o in _outputs(nb, ("stream",)))
-
-
-def _displayed(nb):
-    """(sources of the cells that display a PNG, number of inline to_jshtml animations)."""
-    shown = _outputs(nb, ("display_data", "execute_result"))
-    pngs = [src for src, o in shown if "image/png" in o.get("data", {})]
-    animations = sum('<div class="animation">' in o.get("data", {}).get("text/html", "") for _, o in shown)
-    return pngs, animations
-
-
-def _assert_full_run(nb):
-    """The outputs of a full run: every check passed, every saved figure displayed, the animation inline."""
-    text = _printed(nb)
-    assert "CHECK FAILED" not in text
-    assert text.count("CHECK passed") >= 3
-    pngs, animations = _displayed(nb)
-    saving = [c.source for c in nb.cells if c.cell_type == "code" and "savefig(" in c.source]
-    assert saving and all(src in pngs for src in saving), "a cell saves a figure that it does not display"
-    assert animations == 1
-
-
 @pytest.mark.slow  # ~2-3 min; by default test_notebook_pair_in_sync checks the committed outputs of the full run
 def test_notebook_smoke(tmp_path):
     """The notebook top to bottom with tiny settings (JAXVES_NOTEBOOK_SMOKE=1): its figures are
     displayed inline as well as saved, and so is the animation."""
-    nb = _execute_notebook(tmp_path, smoke=True, timeout=900)
-    assert "CHECK" in _printed(nb)
-    pngs, animations = _displayed(nb)
+    nb = notebooks.execute(NOTEBOOK, tmp_path / "figures", smoke=True, timeout=900)
+    assert "CHECK" in notebooks.printed(nb)
+    pngs, animations = notebooks.displayed(nb)
     assert len(pngs) == len(list((tmp_path / "figures").glob("*.png"))) > 0
     assert animations == len(list((tmp_path / "figures").glob("*.gif"))) == 1
 
 
 def test_notebook_pair_in_sync():
-    """The committed .ipynb has the cells of the .py (`jupytext --sync notebooks/pulse_design.py` after
-    editing either) and the outputs of a full run, so that it renders with its figures on GitHub."""
-    jupytext = pytest.importorskip("jupytext")
-    paired = jupytext.read(PAIRED)
-    assert paired.metadata["jupytext"]["formats"] == "ipynb,py:percent"
-    cells = [(c.cell_type, c.source) for c in paired.cells]
-    assert cells == [(c.cell_type, c.source) for c in jupytext.read(NOTEBOOK).cells], \
-        "notebooks/pulse_design.{py,ipynb} differ: run jupytext --sync notebooks/pulse_design.py"
-    _assert_full_run(paired)
-    assert PAIRED.stat().st_size < 3_000_000
+    """The committed .ipynb has the cells of the .py and the outputs of a full run (tests/notebooks.py)."""
+    notebooks.assert_pair_in_sync(NOTEBOOK, checks=3, animations=1)
 
 
 @pytest.mark.slow
@@ -322,6 +266,6 @@ def test_notebook_full(tmp_path):
     """The full notebook (a few minutes): writes notebooks/figures/ and, once its checks and figures
     pass, rewrites notebooks/pulse_design.ipynb with its outputs."""
     jupytext = pytest.importorskip("jupytext")
-    nb = _execute_notebook(tmp_path, smoke=False, timeout=3600)
-    _assert_full_run(nb)
+    nb = notebooks.execute(NOTEBOOK, ROOT / "notebooks" / "figures", smoke=False, timeout=3600)
+    notebooks.assert_full_run(nb, checks=3, animations=1)
     jupytext.write(nb, PAIRED)

@@ -111,25 +111,28 @@ def test_stretch_time_with_a_rise_time_needs_a_concrete_factor():
 # the model, its Jacobian and the fit
 # ----------------------------------------------------------------------------
 def test_model_jacobian_matches_central_differences():
-    """d AR(t_i) / d log x for kappa_b and C_m (which moves t_c, beta and chi): jacfwd through the solver
-    against central differences of step 1e-5 (truncation ~1e-10 relative; the tolerance 1e-6 of the
-    largest entry leaves room for the round-off of the difference quotient, ~1e-11 / 1e-5)."""
+    """d AR(t_i) / d s for s = log kappa_b, log C_m (which moves t_c, beta and chi), nu (the initial
+    stress-free shape, through its implicit solve) and t0 (the pulse on the data's clock): jacfwd through
+    the solver against central differences of step 1e-5 (truncation ~1e-10 relative; the tolerance 1e-6
+    of the largest entry of each column leaves room for the round-off of the quotient, ~1e-11 / 1e-5)."""
     setting = _setting()
-    names = ("kappa_b", "C_m")
-    n_steps, _ = inference._plan(setting, TRUTH, TIMES)
+    names = ("kappa_b", "C_m", "nu", "t0")
+    x0 = {**TRUTH, "nu": 0.9, "t0": 0.002}
+    n_steps, _ = inference._plan(setting, x0, TIMES)
 
     def model(s):
-        return inference.model_values(setting, {n: jnp.exp(s[i]) for i, n in enumerate(names)}, TIMES,
-                                      n_steps=n_steps)[0]
+        x = {n: s[i] if n in inference.LINEAR else jnp.exp(s[i]) for i, n in enumerate(names)}
+        return inference.model_values(setting, x, TIMES, n_steps=n_steps)[0]
 
-    s0 = jnp.log(jnp.array([TRUTH[n] for n in names]))
+    s0 = jnp.array([x0[n] if n in inference.LINEAR else math.log(x0[n]) for n in names])
     jac = np.asarray(jax.jit(jax.jacfwd(model))(s0))
     f = jax.jit(model)
     h = 1e-5
     fd = np.stack([(np.asarray(f(s0.at[j].add(h))) - np.asarray(f(s0.at[j].add(-h)))) / (2 * h)
                    for j in range(len(names))], axis=1)
-    assert np.max(np.abs(jac)) > 1e-2  # the data do depend on both
-    np.testing.assert_allclose(jac, fd, rtol=0, atol=1e-6 * np.max(np.abs(jac)))
+    scale = np.max(np.abs(jac), axis=0)
+    assert np.all(scale > 1e-2)  # the data depend on every parameter
+    np.testing.assert_allclose(jac / scale, fd / scale, rtol=0, atol=1e-6)
 
 
 def test_capacitance_from_the_switch_frequency_inverts_the_closed_form():
