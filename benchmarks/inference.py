@@ -14,6 +14,7 @@ C_m = 1 uF/cm^2 (chi = 0.01, beta = 2); the fits free kappa_b and C_m from the s
 3. Cost: simulations and wall time of the 2-parameter fit to 100 frames at the resolution of section 2.
 
     python benchmarks/inference.py [--seeds 20]     # -> benchmarks/results/inference.{md,json}
+    python benchmarks/inference.py --example        # rewrites the synthetic film examples/fit/vesicle-ar.csv
 """
 from __future__ import annotations
 
@@ -139,10 +140,25 @@ def write(cov, res, seeds):
         f.write("\n".join(lines) + "\n")
 
 
+def write_example():
+    """examples/fit/vesicle-ar.csv: the truth at 500 frames per second for 0.2 s at the reference resolution,
+    plus noise (seed 17), for `jaxves fit` with examples/fit/setup.toml."""
+    times = np.arange(1, 101) / 500.0
+    noisy = synthetic(REFERENCE, times, at_start_plan=False) + NOISE * np.random.default_rng(17).standard_normal(100)
+    lines = [f"# synthetic: kappa_b = 1e-18 J, C_m = 1 uF/cm^2 (examples/fit/setup.toml), n = {REFERENCE.n}, "
+             f"dt = {REFERENCE.dt}, noise {NOISE}", "t [ms],aspect_ratio,sigma"]
+    lines += [f"{t * 1e3:.1f},{v:.5f},{NOISE}" for t, v in zip(times, noisy)]
+    with open(os.path.join(HERE, "..", "examples", "fit", "vesicle-ar.csv"), "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=20)
+    parser.add_argument("--example", action="store_true", help="only rewrite examples/fit/vesicle-ar.csv")
     args = parser.parse_args()
+    if args.example:
+        return write_example()
     started = time.perf_counter()
     print("1. coverage", flush=True)
     cov = coverage(args.seeds)

@@ -573,11 +573,13 @@ def _identifiability(names, sv, vt, inv, measurement) -> list:
     for k in range(len(sv)):
         weakest = inv[k] * np.linalg.norm(vt[k] * scale)
         if weakest > IDENTIFIABLE_LOG_SIGMA or not np.isfinite(weakest):
-            parts = " ".join(f"{c:+.2f} {n if n in LINEAR else 'log ' + n}" for c, n in zip(vt[k], names)
+            direction = vt[k] * np.sign(vt[k][np.argmax(np.abs(vt[k]))])  # its largest component positive
+            parts = " ".join(f"{c:+.2f} {n if n in LINEAR else 'log ' + n}" for c, n in zip(direction, names)
                              if abs(c) > 0.1)
-            notes.append(f"not identifiable from these data: the combination {parts} is determined only to "
-                         f"+-{weakest:.3g} (a factor {math.exp(min(weakest, 50)):.3g}); fix one of its parameters "
-                         "or add data that separate them")
+            known = (f"only to +-{weakest:.3g} (a factor {math.exp(weakest):.3g})" if np.isfinite(weakest)
+                     and weakest < 50 else "not at all")
+            notes.append(f"not identifiable from these data: the combination {parts} is determined {known}; "
+                         "fix one of its parameters or add data that separate them")
     return notes
 
 

@@ -3,6 +3,7 @@ differences, recovery of known parameters (and their uncertainties) from synthet
 capacitance method, and ``jaxves fit``."""
 import json
 import math
+import pathlib
 
 import jax
 import jax.numpy as jnp
@@ -227,3 +228,44 @@ def test_jaxves_fit_recovers_known_parameters_with_their_uncertainties(tmp_path,
     assert 0.5 < record["misfit"]["reduced_chi2"] < 1.6  # chi2 / dof of 38 points: 1 +- 0.23 (1 sigma)
     assert (out / "fit.png").stat().st_size > 1000 and (out / "fit.nc").exists()
     assert "kappa_b = " in printed and "+-" in printed
+
+
+def test_uncertainties_and_identifiability_of_a_linear_model():
+    """The Gauss-Newton covariance on a model linear in s = log x, y = J s: cov = (J^T W J)^-1 exactly
+    (against numpy's inverse), and when two columns of J are proportional (only kappa_b C_m enters) the
+    undetermined combination is named; an estimate at its bound is flagged too."""
+    rng = np.random.default_rng(0)
+    m = 30
+    names = ("kappa_b", "C_m")
+    box = {"kappa_b": (1e-19, 1e-17), "C_m": (1e-3, 1e-1)}
+    sigma = np.full(m, 0.02)
+    data = inference.Measurement(np.linspace(0.0, 1.0, m), np.ones(m), sigma=sigma)
+    u = np.zeros(2)  # the middle of the bounds: ds/du = (s_hi - s_lo) / 4
+    ds_du = np.array([math.log(100.0), math.log(100.0)]) / 4.0
+    jac_s = np.stack([np.linspace(0.0, 1.0, m), np.linspace(1.0, 0.5, m)], axis=1)  # d y / d s
+    run = inference._Run(u=u, residuals=0.01 * rng.standard_normal(m) / sigma, jacobian=jac_s * ds_du / sigma[:, None],
+                         chi2=1.0, simulations=1, converged=True)
+    report = inference._uncertainties(names, run, box, data)
+    cov = np.linalg.inv((jac_s / sigma[:, None]).T @ (jac_s / sigma[:, None]))
+    x = np.array([1e-18, 1e-2])  # the bounds' geometric middles
+    np.testing.assert_allclose(report.values, x, rtol=1e-12)
+    np.testing.assert_allclose(report.sigmas, x * np.sqrt(np.diag(cov)), rtol=1e-10)
+    np.testing.assert_allclose(report.correlations[0, 1], cov[0, 1] / np.sqrt(cov[0, 0] * cov[1, 1]), rtol=1e-10)
+    assert report.warnings == []
+    collinear = jac_s[:, :1] @ np.ones((1, 2))
+    run = run._replace(jacobian=collinear * ds_du / sigma[:, None])
+    undetermined = r"\+0\.71 log kappa_b -0\.71 log C_m is determined not at all"
+    with pytest.warns(inference.NotIdentifiableWarning, match=undetermined):
+        inference._uncertainties(names, run, box, data)
+    run = run._replace(u=np.array([12.0, 0.0]), jacobian=jac_s * ds_du / sigma[:, None])
+    with pytest.warns(inference.NotIdentifiableWarning, match="kappa_b = .* is at its bound"):
+        inference._uncertainties(names, run, box, data)
+
+
+def test_the_fit_example_reads():
+    """examples/fit: the setup is a fit configuration in laboratory units, the film a Measurement of 100 frames."""
+    folder = pathlib.Path(__file__).resolve().parents[1] / "examples" / "fit"
+    spec = cli.load_fit_config(folder / "setup.toml")
+    assert spec.dimensional.kappa_b == pytest.approx(1.6e-18) and spec.dimensional.C_m == pytest.approx(0.8e-2)
+    data = inference.Measurement.from_csv(folder / "vesicle-ar.csv")
+    assert data.size == 100 and data.times[-1] == pytest.approx(0.2) and np.all(data.sigma == 0.01)
