@@ -225,6 +225,7 @@ def test_jaxves_fit_recovers_known_parameters_with_their_uncertainties(tmp_path,
     assert record["correlations"]["names"] == ["kappa_b", "C_m"]
     assert 0.5 < record["correlations"]["matrix"][0][1] < 1.0
     assert record["misfit"]["dof"] == TIMES.size - 2 and record["simulations"] > 2
+    assert len(record["starts"]) == 1 and record["starts"][0]["chi2"] == pytest.approx(record["misfit"]["chi2"])
     assert 0.5 < record["misfit"]["reduced_chi2"] < 1.6  # chi2 / dof of 38 points: 1 +- 0.23 (1 sigma)
     assert (out / "fit.png").stat().st_size > 1000 and (out / "fit.nc").exists()
     assert "kappa_b = " in printed and "+-" in printed
@@ -252,6 +253,14 @@ def test_uncertainties_and_identifiability_of_a_linear_model():
     np.testing.assert_allclose(report.sigmas, x * np.sqrt(np.diag(cov)), rtol=1e-10)
     np.testing.assert_allclose(report.correlations[0, 1], cov[0, 1] / np.sqrt(cov[0, 0] * cov[1, 1]), rtol=1e-10)
     assert report.warnings == []
+    # without a noise level: the residuals' standard deviation sqrt(chi2 / (m - p)) takes its place
+    unweighted = 0.01 * rng.standard_normal(m)
+    plain = run._replace(residuals=unweighted, jacobian=jac_s * ds_du, chi2=float(np.sum(unweighted**2)))
+    estimated = inference._uncertainties(names, plain, box, inference.Measurement(data.times, data.values))
+    noise = math.sqrt(np.sum(unweighted**2) / (m - 2))
+    np.testing.assert_allclose(estimated.noise, noise, rtol=1e-12)
+    np.testing.assert_allclose(estimated.sigmas, report.sigmas * noise / 0.02, rtol=1e-10)
+    assert estimated.noise_estimated and estimated.chi2 == m - 2
     collinear = jac_s[:, :1] @ np.ones((1, 2))
     run = run._replace(jacobian=collinear * ds_du / sigma[:, None])
     undetermined = r"\+0\.71 log kappa_b -0\.71 log C_m is determined not at all"
@@ -269,3 +278,20 @@ def test_the_fit_example_reads():
     assert spec.dimensional.kappa_b == pytest.approx(1.6e-18) and spec.dimensional.C_m == pytest.approx(0.8e-2)
     data = inference.Measurement.from_csv(folder / "vesicle-ar.csv")
     assert data.size == 100 and data.times[-1] == pytest.approx(0.2) and np.all(data.sigma == 0.01)
+
+
+@pytest.mark.slow  # three fits (~1 min)
+def test_several_starts_keep_the_lowest_misfit():
+    """starts = 3: the first start at the setting's values, two drawn in the bounds; the estimate is the start
+    with the lowest chi2, and every start is reported."""
+    setting = _setting(kappa_b=1.6e-18, C_m=0.8e-2)
+    n_steps, _ = inference._plan(setting, {k: setting.value(k) for k in TRUTH}, TIMES)
+    clean, _ = inference.model_values(setting, TRUTH, TIMES, n_steps=n_steps)
+    data = inference.Measurement(TIMES, np.asarray(clean) + 0.01 * np.random.default_rng(4).standard_normal(TIMES.size),
+                                 sigma=0.01)
+    report = inference.fit(data, setting, ["kappa_b", "C_m"], starts=3, seed=1)
+    assert len(report.starts) == 3
+    assert report.chi2 == pytest.approx(min(chi2 for _, chi2 in report.starts))
+    np.testing.assert_allclose(report.starts[0][0], [1.6e-18, 0.8e-2], rtol=1e-12)
+    for name, (value, sigma) in report.estimates.items():
+        assert abs(value - TRUTH[name]) < 3 * sigma
