@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxves import Numerics, cli, inference, pulses, theory, units, waveforms
+from jaxves import Numerics, cli, inference, pulses, units, waveforms
 
 SETUP = units.seed_typical().replace(kappa_b=1e-18, E0=units.kv_per_cm(0.16803))  # chi = 0.01, beta = 2
 TRUTH = {"kappa_b": 1e-18, "C_m": 1e-2}
