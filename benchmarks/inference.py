@@ -9,8 +9,9 @@ C_m = 1 uF/cm^2 (chi = 0.01, beta = 2); the fits free kappa_b and C_m from the s
    estimator is tested): over SEEDS noise seeds, how often the truth lies within 2 sigma of the
    estimate (target >= 90 %), with 40 and 160 frames; the ratio of the sigmas (1/sqrt(N): 2).
 2. Resolution: the model's aspect ratio at (n, dt) against n = 32, dt = 0.0125, relative to the noise;
-   fits at several resolutions of data made at n = 32, dt = 0.0125 (as a real film would be): where the
-   estimates stop moving (bias < sigma / 4).
+   fits at several resolutions of data made at n = 32, dt = 0.0125 (as a real film would be), with the
+   default search (8 Latin-hypercube candidates, 2 Levenberg-Marquardt starts): where the estimates
+   stop moving.
 3. Cost: simulations and wall time of the 2-parameter fit to 100 frames at the resolution of section 2.
 
     python benchmarks/inference.py [--seeds 20]     # -> benchmarks/results/inference.{md,json}
@@ -43,7 +44,7 @@ NOISE = 0.01
 RECORD = (0.004, 0.2)
 COARSE = Numerics(n=12, dt=0.2)
 REFERENCE = Numerics(n=32, dt=0.0125)
-RESOLUTIONS = [Numerics(n=12, dt=0.2), Numerics(n=16, dt=0.1), Numerics(n=24, dt=0.05), Numerics(n=32, dt=0.025)]
+RESOLUTIONS = [Numerics(n=16, dt=0.1), Numerics(n=24, dt=0.05), Numerics(n=32, dt=0.025)]
 
 
 def frames(count):
@@ -59,12 +60,12 @@ def synthetic(numerics, times, at_start_plan=True):
     return np.asarray(values)
 
 
-def fit(values, times, numerics, seed):
+def fit(values, times, numerics, seed, **options):
     noisy = values + NOISE * np.random.default_rng(seed).standard_normal(times.size)
     data = inference.Measurement(times, noisy, sigma=NOISE)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", inference.NotIdentifiableWarning)
-        return inference.fit(data, inference.Setting(START, 0.9, PULSE, numerics), ["kappa_b", "C_m"])
+        return inference.fit(data, inference.Setting(START, 0.9, PULSE, numerics), ["kappa_b", "C_m"], **options)
 
 
 def coverage(seeds):
@@ -74,7 +75,7 @@ def coverage(seeds):
         clean = synthetic(COARSE, times)
         rows = []
         for seed in range(seeds):
-            r = fit(clean, times, COARSE, seed)
+            r = fit(clean, times, COARSE, seed, starts=1, candidates=0)
             rows.append(dict(seed=seed, values=r.values.tolist(), sigmas=r.sigmas.tolist(), chi2=r.chi2,
                              converged=r.converged, simulations=r.simulations, wall=r.wall_time))
             print(f"  N = {count} seed {seed}: {r.estimates} chi2 {r.chi2:.1f} ({r.wall_time:.1f} s)", flush=True)
@@ -98,7 +99,8 @@ def resolution():
         r = fit(reference, times, numerics, seed=100)
         rows.append(dict(n=numerics.n, dt=numerics.dt, model_error=float(np.max(np.abs(model - reference))),
                          values=r.values.tolist(), sigmas=r.sigmas.tolist(), chi2=r.chi2,
-                         simulations=r.simulations, wall=r.wall_time))
+                         simulations=r.simulations, wall=r.wall_time,
+                         starts=[(s.tolist(), c) for s, c in r.starts], warnings=r.warnings))
         print(f"  n = {numerics.n}, dt = {numerics.dt}: model error {rows[-1]['model_error']:.2e}, {r.estimates}, "
               f"chi2 {r.chi2:.1f}, {r.simulations} simulations, {r.wall_time:.1f} s", flush=True)
     return rows
@@ -113,7 +115,8 @@ def write(cov, res, seeds):
              f"Command: `python benchmarks/inference.py --seeds {seeds}` on {platform.node()} ({os.cpu_count()} cores); "
              "the scene and the method in the script's docstring. Truth kappa_b = 1e-18 J, C_m = 1e-2 F/m^2, "
              f"noise {NOISE} per frame, record {RECORD[0]}-{RECORD[1]} s.", "",
-             f"## 1. Coverage (n = {COARSE.n}, dt = {COARSE.dt}; data at the fit's discretisation)", "",
+             f"## 1. Coverage (n = {COARSE.n}, dt = {COARSE.dt}; data at the fit's discretisation; one "
+             "Levenberg-Marquardt start at the guess, no candidates)", "",
              "| frames | truth within 2 sigma | within 1 sigma | median sigma kappa_b / J | scatter kappa_b | "
              "median sigma C_m | scatter C_m | mean wall per fit / s |", "|---|---|---|---|---|---|---|---|"]
     for count in (40, 160):
@@ -126,7 +129,8 @@ def write(cov, res, seeds):
     lines += ["", f"Over {seeds} seeds and both parameters ({2 * seeds} cases per row); 2 sigma covers 95.4 % of a "
               "normal estimate, 1 sigma 68.3 %. Sigma ratio 40 / 160 frames (1/sqrt(N): 2): "
               f"kappa_b {ratio['kappa_b']:.3f}, C_m {ratio['C_m']:.3f}.", "",
-              "## 2. Resolution (data at n = 32, dt = 0.0125, the same noise draw for every fit, 100 frames)", "",
+              "## 2-3. Resolution and cost (data at n = 32, dt = 0.0125, the same noise draw for every fit, 100 "
+              "frames; the default search: 8 candidates, 2 starts)", "",
               "| n | dt | max model error / noise | kappa_b / J | sigma | C_m | sigma | chi2 (98 dof) | simulations | "
               "wall / s |", "|---|---|---|---|---|---|---|---|---|---|"]
     for row in res:

@@ -10,7 +10,7 @@
     jaxves sweep --out FILE.nc [--config SWEEP.toml] [--pulse up|bp|dc --beta-range LO HI --width-range LO HI
                  --nbeta K --nwidth K --n N --dt DT --devices D --plot FILE.png ...]
     jaxves fit DATA.csv --config SETUP.toml --free kappa_b,C_m --out DIR [--signal S --sigma S --starts K
-               --bound NAME=LO:HI --n N --dt DT --overwrite]
+               --candidates K --bound NAME=LO:HI --n N --dt DT --overwrite]
 
 ``python -m jaxves`` is the same program. Exit codes: 0 success, 1 the run went
 unstable or the figures failed (the data file is still written; for a sweep:
@@ -1036,7 +1036,8 @@ def cmd_fit(args) -> int:
           file=err)
     try:
         with warnings.catch_warnings(record=True):
-            report = inference.fit(data, setting, free, bounds=bounds or None, starts=args.starts, seed=args.seed)
+            report = inference.fit(data, setting, free, bounds=bounds or None, starts=args.starts,
+                                   candidates=args.candidates, seed=args.seed)
     except ValueError as e:
         raise UsageError(str(e)) from None
     os.makedirs(args.out, exist_ok=True)
@@ -1411,8 +1412,12 @@ def _fit_parser(sub):
     p.add_argument("--bound", action="append", metavar="NAME=LO:HI",
                    help="bounds of a free parameter in SI or as quantities ('kappa_b=1e-19:1e-17'); default a "
                         "factor 10 around the start")
-    p.add_argument("--starts", type=int, default=1, help="number of starts (default 1)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the extra starts")
+    p.add_argument("--candidates", type=int, default=None,
+                   help="points of a Latin hypercube in the bounds whose misfit is computed before the fit "
+                        "(default 4 per free parameter; 0: none)")
+    p.add_argument("--starts", type=int, default=2,
+                   help="Levenberg-Marquardt runs from the lowest-misfit start and candidates (default 2)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the candidates")
     for key in ("n", "dt", "scheme"):
         _field_option(p, key)
     p.add_argument("--out", required=True, metavar="DIR")

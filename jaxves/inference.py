@@ -10,7 +10,9 @@ viscosities, the radius, the pulse's time offset t0). :func:`fit` minimises
 
 with Levenberg-Marquardt (``optimistix.LevenbergMarquardt``) on the exact Jacobian of the
 simulation (forward mode through ``jaxves.solve``: one pass of the primal and p tangents per
-iteration), in log x for the positive parameters, within bounds, from one or several starts.
+iteration), in log x for the positive parameters, within bounds (walls: a step past one is
+refused), from the best of a start and a Latin hypercube of candidates (the misfit of a pulse
+response can have several basins).
 Uncertainties are those of the Gauss-Newton Hessian at the minimum (Bard 1974, Nonlinear
 Parameter Estimation, ch. 7; Press et al., Numerical Recipes, Sec. 15.5):
 
@@ -67,6 +69,9 @@ SIGNALS = {
     "deformation": ("1", "deformation D = (AR - 1) / (AR + 1) (Taylor; > 0 prolate)"),
     "tmp_pole": ("V", "transmembrane potential at the pole facing the anode (north), volts"),
 }
+#: the bounds of every free parameter span [0, SPAN] in the variables of the minimiser (its damping is
+#: absolute: a wider span damps the first steps more)
+SPAN = 10.0
 #: weighted residual of a point where the simulation failed (Levenberg-Marquardt then rejects the step)
 FAILED_RESIDUAL = 1e6
 #: a direction of the Hessian known to no better than this in log x is not identifiable
@@ -336,12 +341,14 @@ def _scale(name):
 
 
 def _to_x(u, names, bounds):
-    """x = from_s(s_lo + (s_hi - s_lo) sigmoid(u)) per parameter: always within the bounds."""
+    """x = from_s(s_lo + (s_hi - s_lo) u / SPAN) per parameter, u clipped to [0, SPAN] (the bounds; a u outside them
+    is a step the residuals refuse, ``_least_squares``). Unlike a sigmoid map, the walls add no
+    stationary points of their own."""
     out = {}
     for i, name in enumerate(names):
         to_s, from_s = _scale(name)
         s_lo, s_hi = to_s(bounds[name][0]), to_s(bounds[name][1])
-        out[name] = from_s(s_lo + (s_hi - s_lo) * jax.nn.sigmoid(u[i]))
+        out[name] = from_s(s_lo + (s_hi - s_lo) * jnp.clip(u[i], 0.0, SPAN) / SPAN)
     return out
 
 
@@ -353,7 +360,7 @@ def _to_u(x, names, bounds):
         frac = (float(to_s(x[name])) - s_lo) / (s_hi - s_lo)
         if not 0.0 < frac < 1.0:
             raise ValueError(f"fit: the start value {x[name]!r} of {name} is not inside its bounds {bounds[name]}")
-        u.append(math.log(frac / (1.0 - frac)))
+        u.append(frac * SPAN)
     return jnp.asarray(u)
 
 
@@ -392,8 +399,9 @@ class FitReport:
     correlations: (p, p); chi2: sum of squared weighted residuals at the estimate; dof: m - p;
     noise: the noise level used (given, or estimated sqrt(chi2 / dof) of the unweighted residuals);
     noise_estimated: whether it was; model: the fitted signal at the data times; residuals:
-    data - model; converged; starts: (start values, final chi2) of every start; simulations:
-    forward solves, each with p tangents; wall_time [s]; warnings: texts (not identifiable, at a bound).
+    data - model; converged; starts: (start values, final chi2) of every Levenberg-Marquardt run;
+    simulations: runs, those of the iterations with p tangents each, those of the candidates without;
+    wall_time [s]; warnings: texts (not identifiable, at a bound).
     """
 
     names: tuple
@@ -434,8 +442,8 @@ class FitReport:
 
 
 def fit(measurement: Measurement, setting: Setting, free, *, start: Mapping | None = None,
-        bounds: Mapping | None = None, starts: int = 1, seed: int = 0, rtol: float = 1e-5, max_steps: int = 40,
-        replans: int = 3) -> FitReport:
+        bounds: Mapping | None = None, starts: int = 2, candidates: int | None = None, seed: int = 0,
+        rtol: float = 1e-5, max_steps: int = 40, replans: int = 3) -> FitReport:
     """Fit the free parameters to the measurement (see the module docstring).
 
     Arguments:
@@ -443,8 +451,11 @@ def fit(measurement: Measurement, setting: Setting, free, *, start: Mapping | No
         free: names of ``FREE`` (or ``FREE_ALIASES``) to fit.
         start: SI start values (default the setting's; t0: 0); bounds: name -> (lo, hi) SI (default a
             factor 10 around the setup's value; t0 +- a quarter of the record; nu -0.1 .. +0.09).
-        starts: number of starts (the first at ``start``, the others log-uniform in the bounds, drawn
-            with ``seed``); the lowest chi2 wins (for multimodal misfits).
+        candidates: points of a Latin hypercube in the bounds (drawn with ``seed``; default 4 per free
+            parameter, 0 for none) whose chi2 is computed beside the start's, in one batched run without
+            derivatives, before any iteration: the misfit of a pulse response can have several basins.
+        starts: Levenberg-Marquardt runs, from the ``starts`` points of lowest chi2 among the start and
+            the candidates (at most candidates + 1); the lowest final chi2 wins.
         rtol: Levenberg-Marquardt's relative (and absolute, in the bounded variables) tolerance.
         max_steps: iterations per start.
         replans: times the static step plan may be redone when the estimate moved t_c by more than
@@ -465,27 +476,57 @@ def fit(measurement: Measurement, setting: Setting, free, *, start: Mapping | No
         if key not in names:
             raise ValueError(f"fit: start value given for {key!r}, which is not a free parameter")
         x_start[key] = float(v)
+    candidates = 4 * len(names) if candidates is None else int(candidates)
+    if candidates < 0:
+        raise ValueError(f"fit: candidates must be >= 0, got {candidates!r}")
     if int(starts) < 1:
         raise ValueError(f"fit: starts must be >= 1, got {starts!r}")
-    starts_u = [_to_u(x_start, names, box)]
-    rng = np.random.default_rng(seed)
-    for _ in range(int(starts) - 1):
-        frac = rng.uniform(0.05, 0.95, len(names))
-        starts_u.append(jnp.asarray(np.log(frac / (1.0 - frac))))
+    starts = min(int(starts), candidates + 1)
 
     times = jnp.asarray(measurement.times)
     data = jnp.asarray(measurement.values)
     weights = jnp.asarray(1.0 / measurement.sigma) if measurement.sigma is not None else jnp.ones_like(data)
     clock = time.perf_counter()
-    runs = [_fit_from(u0, names, box, setting, measurement.signal, times, data, weights, rtol, max_steps, replans)
-            for u0 in starts_u]
+    points = np.concatenate([np.asarray(_to_u(x_start, names, box))[None, :],
+                             _latin_hypercube(candidates, len(names), seed) * SPAN])
+    misfit = (_misfits(points, names, box, setting, measurement.signal, times, data, weights) if candidates
+              else np.zeros(1))
+    chosen = np.argsort(np.where(np.isfinite(misfit), misfit, np.inf), kind="stable")[:starts]
+    runs = [_fit_from(jnp.asarray(points[k]), names, box, setting, measurement.signal, times, data, weights, rtol,
+                      max_steps, replans) for k in chosen]
     best = min(runs, key=lambda run: run.chi2 if np.isfinite(run.chi2) else np.inf)
     report = _uncertainties(names, best, box, measurement)
     return dataclasses.replace(
-        report, converged=best.converged, simulations=sum(run.simulations for run in runs),
-        starts=[(np.array([float(v) for v in _to_x(u0, names, box).values()]), run.chi2)
-                for u0, run in zip(starts_u, runs)],
+        report, converged=best.converged, simulations=sum(run.simulations for run in runs) + candidates + 1,
+        starts=[(np.array([float(v) for v in _to_x(jnp.asarray(points[k]), names, box).values()]), run.chi2)
+                for k, run in zip(chosen, runs)],
         wall_time=time.perf_counter() - clock)
+
+
+def _latin_hypercube(count: int, dims: int, seed: int) -> np.ndarray:
+    """(count, dims) points in (0, 1)^dims, one in each of ``count`` equal strata of every dimension."""
+    rng = np.random.default_rng(seed)
+    strata = np.stack([rng.permutation(count) for _ in range(dims)], axis=1)
+    return (strata + rng.uniform(0.05, 0.95, (count, dims))) / max(count, 1)
+
+
+def _misfits(points, names, box, setting, signal, times, data, weights) -> np.ndarray:
+    """chi2 at each row of points (bounded variables u), inf where the run fails: one vmapped run, no derivatives,
+    on a step plan that covers every point."""
+    plans = [_plan(setting, _concrete_x(jnp.asarray(u), names, box), times, margin=1.0)[0] for u in points]
+    n_steps = tuple(int(c) for c in np.max(np.asarray(plans), axis=0))
+    return np.asarray(_batched_misfit(jnp.asarray(points), names, box, setting, signal, times, data, weights,
+                                      n_steps))
+
+
+@eqx.filter_jit
+def _batched_misfit(points, names, box, setting, signal, times, data, weights, n_steps):
+    def chi2(u):
+        values, status = model_values(setting, _to_x(u, names, box), times, signal, n_steps)
+        ok = (status == 0) & jnp.all(jnp.isfinite(values))
+        return jnp.where(ok, jnp.sum(((values - data) * weights) ** 2), jnp.inf)
+
+    return jax.vmap(chi2)(points)
 
 
 class _Run(NamedTuple):
@@ -524,8 +565,10 @@ def _least_squares(u0, names, box, setting, signal, times, data, weights, rtol, 
     """(u, weighted residuals and their Jacobian at u, iterations, success) of Levenberg-Marquardt from u0."""
     def residuals(u):
         values, status = model_values(setting, _to_x(u, names, box), times, signal, n_steps)
-        # a run that went unstable (parameters far from the data) gives a residual that no step accepts
-        return jnp.where((status == 0) & jnp.isfinite(values), (values - data) * weights, FAILED_RESIDUAL)
+        # a step past the bounds, or a run that went unstable (parameters far from the data), gives a
+        # residual that no step accepts
+        ok = (status == 0) & jnp.all((u >= 0.0) & (u <= SPAN)) & jnp.isfinite(values)
+        return jnp.where(ok, (values - data) * weights, FAILED_RESIDUAL)
 
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=rtol)
     f = _with_jacobian(residuals)
@@ -536,11 +579,10 @@ def _least_squares(u0, names, box, setting, signal, times, data, weights, rtol, 
 
 def _uncertainties(names, run: _Run, box, measurement) -> FitReport:
     """Covariance of the estimate from the Gauss-Newton Hessian (module docstring), from the Jacobian of the
-    weighted residuals in u carried to s = log x (nu, t0: s = x) by ds/du = (s_hi - s_lo) sigmoid'(u)."""
+    weighted residuals in u carried to s = log x (nu, t0: s = x) by ds/du = (s_hi - s_lo) / SPAN."""
     x = _concrete_x(jnp.asarray(run.u), names, box)
     s_range = np.array([float(_scale(n)[0](box[n][1]) - _scale(n)[0](box[n][0])) for n in names])
-    sig = 1.0 / (1.0 + np.exp(-run.u))
-    jac = run.jacobian / (s_range * sig * (1.0 - sig))[None, :]
+    jac = run.jacobian * SPAN / s_range[None, :]
     m, p = run.residuals.size, len(names)
     if measurement.sigma is None:  # unweighted residuals: the noise is their standard deviation
         noise = np.full(m, math.sqrt(run.chi2 / (m - p)))

@@ -12,6 +12,8 @@ import pytest
 
 from jaxves import Numerics, cli, inference, pulses, units, waveforms
 
+import notebook_checks as notebooks
+
 SETUP = units.seed_typical().replace(kappa_b=1e-18, E0=units.kv_per_cm(0.16803))  # chi = 0.01, beta = 2
 TRUTH = {"kappa_b": 1e-18, "C_m": 1e-2}
 # a short unipolar pulse and the relaxation after it, at a coarse resolution (the fit and the synthetic
@@ -47,6 +49,13 @@ def test_bad_noise_and_signal_are_refused():
         inference.Measurement([0.0, 0.1, 0.2], [1.0, 1.1, 1.2], signal="length")
 
 
+def test_latin_hypercube_has_one_point_per_stratum():
+    points = inference._latin_hypercube(8, 3, seed=5)
+    assert points.shape == (8, 3) and np.all((points > 0) & (points < 1))
+    for d in range(3):
+        assert sorted(np.floor(points[:, d] * 8).astype(int)) == list(range(8))
+
+
 def test_bad_fit_requests_are_refused_before_compiling():
     data = inference.Measurement([0.0, 0.1, 0.2], [1.0, 1.1, 1.2])
     setting = _setting()
@@ -60,6 +69,8 @@ def test_bad_fit_requests_are_refused_before_compiling():
         inference.fit(data, setting, ["kappa_b"], start={"kappa_b": 1e-16})
     with pytest.raises(ValueError, match="given twice"):
         inference.fit(data, setting, ["kappa", "kappa_b"])
+    with pytest.raises(ValueError, match="candidates must be >= 0"):
+        inference.fit(data, setting, ["kappa_b"], candidates=-1)
 
 
 def test_csv_reading_converts_units_and_refuses_unitless_times(tmp_path):
@@ -208,9 +219,12 @@ def test_jaxves_fit_recovers_known_parameters_with_their_uncertainties(tmp_path,
     assert int(status) == 0
     noisy = np.asarray(clean) + 0.01 * np.random.default_rng(1).standard_normal(TIMES.size)
     csv = tmp_path / "ar.csv"
-    csv.write_text("t [ms],aspect_ratio,sigma\n" + "".join(f"{float(t) * 1e3!r},{float(v)!r},0.01\n" for t, v in zip(TIMES, noisy)))
+    rows = "".join(f"{float(t) * 1e3!r},{float(v)!r},0.01\n" for t, v in zip(TIMES, noisy))
+    csv.write_text("t [ms],aspect_ratio,sigma\n" + rows)
     out = tmp_path / "fit"
-    rc = cli.main(["fit", str(csv), "--config", str(config), "--free", "kappa,C_m", "--out", str(out)])
+    # the start is good: one Levenberg-Marquardt run, no candidates (the search: the slow test below)
+    rc = cli.main(["fit", str(csv), "--config", str(config), "--free", "kappa,C_m", "--out", str(out),
+                   "--starts", "1", "--candidates", "0"])
     captured = capsys.readouterr()
     printed = captured.out
     assert rc == 0, captured.err
@@ -241,8 +255,8 @@ def test_uncertainties_and_identifiability_of_a_linear_model():
     box = {"kappa_b": (1e-19, 1e-17), "C_m": (1e-3, 1e-1)}
     sigma = np.full(m, 0.02)
     data = inference.Measurement(np.linspace(0.0, 1.0, m), np.ones(m), sigma=sigma)
-    u = np.zeros(2)  # the middle of the bounds: ds/du = (s_hi - s_lo) / 4
-    ds_du = np.array([math.log(100.0), math.log(100.0)]) / 4.0
+    u = np.full(2, inference.SPAN / 2)  # the middle of the bounds: ds/du = (s_hi - s_lo) / SPAN
+    ds_du = np.full(2, math.log(100.0) / inference.SPAN)
     jac_s = np.stack([np.linspace(0.0, 1.0, m), np.linspace(1.0, 0.5, m)], axis=1)  # d y / d s
     run = inference._Run(u=u, residuals=0.01 * rng.standard_normal(m) / sigma, jacobian=jac_s * ds_du / sigma[:, None],
                          chi2=1.0, simulations=1, converged=True)
@@ -266,7 +280,7 @@ def test_uncertainties_and_identifiability_of_a_linear_model():
     undetermined = r"\+0\.71 log kappa_b -0\.71 log C_m is determined not at all"
     with pytest.warns(inference.NotIdentifiableWarning, match=undetermined):
         inference._uncertainties(names, run, box, data)
-    run = run._replace(u=np.array([12.0, 0.0]), jacobian=jac_s * ds_du / sigma[:, None])
+    run = run._replace(u=np.array([inference.SPAN, inference.SPAN / 2]), jacobian=jac_s * ds_du / sigma[:, None])
     with pytest.warns(inference.NotIdentifiableWarning, match="kappa_b = .* is at its bound"):
         inference._uncertainties(names, run, box, data)
 
@@ -280,18 +294,46 @@ def test_the_fit_example_reads():
     assert data.size == 100 and data.times[-1] == pytest.approx(0.2) and np.all(data.sigma == 0.01)
 
 
-@pytest.mark.slow  # three fits (~1 min)
+@pytest.mark.slow  # a batch of 9 runs and three fits (~2 min)
 def test_several_starts_keep_the_lowest_misfit():
-    """starts = 3: the first start at the setting's values, two drawn in the bounds; the estimate is the start
-    with the lowest chi2, and every start is reported."""
+    """starts = 3 of the start and 8 Latin-hypercube candidates (by their chi2); the estimate is the run with
+    the lowest final chi2, and every run is reported."""
     setting = _setting(kappa_b=1.6e-18, C_m=0.8e-2)
     n_steps, _ = inference._plan(setting, {k: setting.value(k) for k in TRUTH}, TIMES)
     clean, _ = inference.model_values(setting, TRUTH, TIMES, n_steps=n_steps)
     data = inference.Measurement(TIMES, np.asarray(clean) + 0.01 * np.random.default_rng(4).standard_normal(TIMES.size),
                                  sigma=0.01)
-    report = inference.fit(data, setting, ["kappa_b", "C_m"], starts=3, seed=1)
+    report = inference.fit(data, setting, ["kappa_b", "C_m"], starts=3, candidates=8, seed=1)
     assert len(report.starts) == 3
     assert report.chi2 == pytest.approx(min(chi2 for _, chi2 in report.starts))
-    np.testing.assert_allclose(report.starts[0][0], [1.6e-18, 0.8e-2], rtol=1e-12)
+    assert report.simulations > 9
     for name, (value, sigma) in report.estimates.items():
         assert abs(value - TRUTH[name]) < 3 * sigma
+
+
+# ----------------------------------------------------------------------------
+# the notebook (notebooks/membrane_fit.py and its .ipynb pair with a full run's outputs)
+# ----------------------------------------------------------------------------
+NOTEBOOK = notebooks.ROOT / "notebooks" / "membrane_fit.py"
+NOTEBOOK_CHECKS = 5
+
+
+def test_notebook_pair_in_sync():
+    notebooks.assert_pair_in_sync(NOTEBOOK, checks=NOTEBOOK_CHECKS, animations=0)
+
+
+@pytest.mark.slow  # ~3 min
+def test_notebook_smoke(tmp_path):
+    nb = notebooks.execute(NOTEBOOK, tmp_path / "figures", smoke=True, timeout=1800)
+    assert "CHECK FAILED" not in notebooks.printed(nb)
+    pngs, _ = notebooks.displayed(nb)
+    assert len(pngs) == len(list((tmp_path / "figures").glob("*.png"))) == 3
+
+
+@pytest.mark.slow  # ~10 min
+def test_notebook_full():
+    """The full notebook: writes notebooks/figures/fit_*.png and, once its checks pass, the .ipynb's outputs."""
+    jupytext = pytest.importorskip("jupytext")
+    nb = notebooks.execute(NOTEBOOK, notebooks.ROOT / "notebooks" / "figures", smoke=False, timeout=3600)
+    notebooks.assert_full_run(nb, checks=NOTEBOOK_CHECKS, animations=0)
+    jupytext.write(nb, NOTEBOOK.with_suffix(".ipynb"))
