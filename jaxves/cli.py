@@ -1010,7 +1010,11 @@ def _fit_inputs(args):
         name = inference.FREE_ALIASES.get(name.strip(), name.strip())
         if name not in inference.FREE or not lo or not hi:
             raise UsageError(f"--bound {item!r}: expected NAME=LO:HI with NAME one of {', '.join(inference.FREE)}")
-        bounds[name] = tuple(quantities.to_si(f"--bound {name}", v.strip(), inference.FREE[name]) for v in (lo, hi))
+        try:
+            bounds[name] = tuple(quantities.to_si(f"--bound {name}", _maybe_number(v.strip()), inference.FREE[name])
+                                 for v in (lo, hi))
+        except ValueError as e:
+            raise UsageError(str(e)) from None
     return data, setting, free, bounds
 
 

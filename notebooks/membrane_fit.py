@@ -71,7 +71,7 @@ NOISE = 0.01
 FRAMES = np.arange(1, 101) / 500.0  # 500 fps, 0.2 s
 NATURE = Numerics(n=12, dt=0.2) if SMOKE else Numerics(n=32, dt=0.0125)
 RESOLUTIONS = [Numerics(n=12, dt=0.2)] if SMOKE else [Numerics(n=16, dt=0.1), Numerics(n=24, dt=0.05),
-                                                     Numerics(n=32, dt=0.025)]
+                                                     Numerics(n=32, dt=0.05)]
 print(f"t_c = {TRUE_SETUP.t_c * 1e3:.3g} ms, t_m = {TRUE_SETUP.t_m_seconds * 1e3:.4g} ms, "
       f"beta = {TRUE_SETUP.beta:.4g}, chi = {TRUE_SETUP.chi:.4g}")
 
@@ -93,8 +93,12 @@ print(f"{data.size} frames from {data.times[0] * 1e3:.3g} to {data.times[-1] * 1
 
 # %% [markdown]
 # ## 2. The fit, at three resolutions
-# Levenberg-Marquardt on the exact Jacobian (forward mode through the solver: one simulation
-# with two tangents per iteration), uncertainties from the Gauss-Newton Hessian. The model's
+# The default search: the misfit at the guess and at 8 points of a Latin hypercube in the bounds
+# (one batched run without derivatives), then Levenberg-Marquardt from the two best on the exact
+# Jacobian (forward mode through the solver: one simulation with two tangents per iteration);
+# uncertainties from the Gauss-Newton Hessian. From this guess a single run slides into a second
+# basin at small kappa_b (chi2 ~ 120 against ~ 98 at the truth, benchmarks/results/inference.md);
+# the candidates find the right one. The model's
 # own error must be small against the noise divided by the square root of the number of frames,
 # not only against the noise: a systematic error e shifts an estimate by up to e sqrt(N) / noise
 # sigmas. For this scene the aspect ratio is off by ~3e-3 at n = 16, dt = 0.1 (up to 3 sigma of
@@ -170,8 +174,9 @@ plt.show()
 
 # %%
 unknown = inference.Measurement(data.times, data.values)
-r = inference.fit(unknown, inference.Setting(GUESS, 0.9, PULSE, RESOLUTIONS[min(1, len(RESOLUTIONS) - 1)]),
-                  ["kappa_b", "C_m"])
+second = RESOLUTIONS[min(1, len(RESOLUTIONS) - 1)]
+r = inference.fit(unknown, inference.Setting(GUESS, 0.9, PULSE, second), ["kappa_b", "C_m"], starts=1, candidates=0,
+                  start={k: v for k, (v, _) in reports[second.n].estimates.items()})  # from the estimate above
 print(f"estimated noise {r.noise[0]:.4f} (true {NOISE}); "
       + ", ".join(f"{n} = {v:.4g} +- {s:.2g}" for n, (v, s) in r.estimates.items()))
 check(SMOKE or abs(r.noise[0] / NOISE - 1) < 0.25, "the estimated noise level is within 25 % of the true one "
