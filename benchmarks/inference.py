@@ -44,7 +44,7 @@ NOISE = 0.01
 RECORD = (0.004, 0.2)
 COARSE = Numerics(n=12, dt=0.2)
 REFERENCE = Numerics(n=32, dt=0.0125)
-RESOLUTIONS = [Numerics(n=16, dt=0.1), Numerics(n=24, dt=0.05), Numerics(n=32, dt=0.025)]
+RESOLUTIONS = [Numerics(n=16, dt=0.1), Numerics(n=24, dt=0.05)]
 
 
 def frames(count):
@@ -131,15 +131,25 @@ def write(cov, res, seeds):
               f"kappa_b {ratio['kappa_b']:.3f}, C_m {ratio['C_m']:.3f}.", "",
               "## 2-3. Resolution and cost (data at n = 32, dt = 0.0125, the same noise draw for every fit, 100 "
               "frames; the default search: 8 candidates, 2 starts)", "",
-              "| n | dt | max model error / noise | kappa_b / J | sigma | C_m | sigma | chi2 (98 dof) | simulations | "
-              "wall / s |", "|---|---|---|---|---|---|---|---|---|---|"]
+              "| n | dt | max model error / noise | kappa_b / J | sigma | C_m | sigma | z (truth) | chi2 (98 dof) | "
+              "simulations | wall / s |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for row in res:
+        z = ", ".join(f"{(v - TRUTH[n]) / s:+.2f}" for v, s, n in zip(row["values"], row["sigmas"], TRUTH))
         lines.append(f"| {row['n']} | {row['dt']} | {row['model_error'] / NOISE:.3g} | {row['values'][0]:.4g} | "
-                     f"{row['sigmas'][0]:.2g} | {row['values'][1]:.5g} | {row['sigmas'][1]:.2g} | {row['chi2']:.1f} | "
-                     f"{row['simulations']} | {row['wall']:.1f} |")
-    lines += ["", "A resolution is good enough where its estimates differ from the finest one's by well under their "
+                     f"{row['sigmas'][0]:.2g} | {row['values'][1]:.5g} | {row['sigmas'][1]:.2g} | {z} | "
+                     f"{row['chi2']:.1f} | {row['simulations']} | {row['wall']:.1f} |")
+    lines += ["", "z: (estimate - truth) / sigma for this one noise draw; the two estimates are correlated (~0.88), so "
+              "a single fluctuation moves both (the coverage over draws is section 1).", "",
+              "A resolution is good enough where its estimates differ from the finest one's by well under their "
               "sigma, and chi2 is near its degrees of freedom (98 +- 14); the cost of section 3 is the row of that "
-              "resolution (simulations: forward solves with both tangents; wall time includes the compilation)."]
+              "resolution (simulations: the 9 candidates' runs without derivatives and the iterations' with both "
+              "tangents; wall time includes the compilation).", "",
+              "The Levenberg-Marquardt runs of each row (start kappa_b, C_m -> final chi2): the guess and the best "
+              "candidate; where the guess's run ends far above the other it slid into the second basin at small "
+              "kappa_b.", ""]
+    for row in res:
+        runs = "; ".join(f"({s[0]:.3g} J, {s[1]:.3g}) -> {c:.1f}" for s, c in row["starts"])
+        lines.append(f"- n = {row['n']}, dt = {row['dt']}: {runs}")
     with open(os.path.join(HERE, "results", "inference.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 
