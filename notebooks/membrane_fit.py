@@ -27,8 +27,6 @@
 # "computed" by nature), plus Gaussian noise of 0.01. `jaxves.inference.fit` then
 # recovers both from a start 60 % and 20 % off, with error bars, at two resolutions, to
 # show that the estimates no longer depend on the discretisation.
-# The last section measures C_m the other way, from the prolate-oblate switch
-# frequency of an AC scan (Salipante et al. 2012).
 #
 # Set `JAXVES_NOTEBOOK_SMOKE=1` for a quick run with tiny settings (used by the tests).
 # `notebooks/membrane_fit.py` (jupytext percent format) is the reviewed source and
@@ -50,7 +48,6 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from IPython.display import Image, display  # noqa: E402
 
-import jaxves  # noqa: E402
 from jaxves import Numerics, inference, plot, pulses, units  # noqa: E402
 
 SMOKE = os.environ.get("JAXVES_NOTEBOOK_SMOKE", "0") == "1"
@@ -187,43 +184,12 @@ check(SMOKE or abs(r.noise[0] / NOISE - 1) < 0.25, "the estimated noise level is
       "(the sample standard deviation of 98 residuals scatters by ~7 %)")
 
 # %% [markdown]
-# ## 4. C_m from the AC switch frequency
-# Below a crossover frequency a near-spherical vesicle in an AC field is prolate, above it
-# oblate (sigma_r < 1). A scan of steady aspect ratios over frequency (here simulated with the
-# period-averaged field model on a nearly spherical vesicle, nu = 0.98, at beta = 2) locates the
-# switch; the quasi-spherical closed form `theory.switch_frequency` turns it into C_m.
+# The same fit from the command line, on the film of `examples/fit/`:
+# `jaxves fit examples/fit/vesicle-ar.csv --config examples/fit/setup.toml --free kappa_b,C_m --out fit`
+# writes `fit/fit.json` (estimates with sigma, correlations, misfit), `fit/fit.png` (the figure above)
+# and `fit/fit.nc` (the fitted run). C_m from an AC switch frequency instead:
+# `inference.switch_frequency_from_scan` and `inference.capacitance_from_switch_frequency`
+# (docs/inference.md).
 
 # %%
-ac_numerics = Numerics(n=12, dt=0.2, field_model="averaged") if SMOKE else Numerics(n=16, dt=0.1, field_model="averaged")
-freqs_hz = np.geomspace(2.0, 40.0, 5 if SMOKE else 9)
-t_end = 30.0 if SMOKE else 60.0
-shape = jaxves.initial_shape(0.98, ac_numerics.n)
-physics = jaxves.Physics(**TRUE_SETUP.to_physics(0.98))
-n_steps = jaxves.plan_steps(pulses.dc(), t_end, ac_numerics)
-
-
-@jax.jit
-def steady_ar(f):
-    return jaxves.solve(shape, physics, pulses.ac(f), t_end, ac_numerics, n_steps=n_steps).ys["aspect_ratio"][-1]
-
-
-scan = np.array([float(steady_ar(f * TRUE_SETUP.t_c)) for f in freqs_hz])
-f_c, sigma_f = inference.switch_frequency_from_scan(freqs_hz, scan, sigma=1e-4)
-c_m, sigma_c = inference.capacitance_from_switch_frequency(f_c, TRUE_SETUP, sigma_f)
-theory_f = float(jaxves.theory.switch_frequency(TRUE_SETUP.sigma_r)) / (2 * np.pi * TRUE_SETUP.t_c)
-print("steady AR: " + ", ".join(f"{f:.3g} Hz {a:.4f}" for f, a in zip(freqs_hz, scan)))
-print(f"switch at {f_c:.4g} +- {sigma_f:.2g} Hz (quasi-spherical theory {theory_f:.4g} Hz): "
-      f"C_m = {c_m * 1e2:.4g} +- {sigma_c * 1e2:.2g} uF/cm^2 (true 1)")
-check(SMOKE or abs(c_m / TRUTH["C_m"] - 1) < 0.1, "the switch-frequency capacitance is within 10 % of the truth "
-      "for a nearly spherical vesicle")
-fig, ax = plt.subplots(figsize=(4.6, 3.2))
-ax.semilogx(freqs_hz, scan, "o-", ms=4)
-ax.axhline(1.0, color="0.5", lw=0.8)
-ax.axvline(f_c, color="C3", lw=0.8, label=f"switch {f_c:.3g} Hz")
-ax.set_xlabel("frequency [Hz]")
-ax.set_ylabel(f"aspect ratio at t = {t_end:g} t_c")
-ax.legend(fontsize=8)
-fig.tight_layout()
-fig.savefig(FIGURES / "fit_ac_scan.png", dpi=150)
-plt.show()
 print(f"notebook ran in {time.perf_counter() - START:.0f} s")

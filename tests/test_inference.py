@@ -315,7 +315,7 @@ def test_several_starts_keep_the_lowest_misfit():
 # the notebook (notebooks/membrane_fit.py and its .ipynb pair with a full run's outputs)
 # ----------------------------------------------------------------------------
 NOTEBOOK = notebooks.ROOT / "notebooks" / "membrane_fit.py"
-NOTEBOOK_CHECKS = 5
+NOTEBOOK_CHECKS = 4
 
 
 def test_notebook_pair_in_sync():
@@ -327,7 +327,7 @@ def test_notebook_smoke(tmp_path):
     nb = notebooks.execute(NOTEBOOK, tmp_path / "figures", smoke=True, timeout=1800)
     assert "CHECK FAILED" not in notebooks.printed(nb)
     pngs, _ = notebooks.displayed(nb)
-    assert len(pngs) == len(list((tmp_path / "figures").glob("*.png"))) == 3
+    assert len(pngs) == len(list((tmp_path / "figures").glob("*.png"))) == 2
 
 
 @pytest.mark.slow  # ~10 min
