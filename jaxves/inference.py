@@ -4,7 +4,7 @@ A :class:`Measurement` (times in seconds, the aspect ratio, the deformation D = 
 or the pole TMP in volts, a noise level per point or none) and a :class:`Setting` (the known
 ``jaxves.units.DimensionalSetup``, reduced volume, pulse in seconds, numerics) define the model
 y(t; x) of the chosen free parameters x (``FREE``: kappa_b, C_m, the conductivities and
-viscosities, the radius, the pulse's time offset t0). :func:`fit` minimises
+viscosities, the radius, the reduced volume, the pulse's time offset t0). :func:`fit` minimises
 
     chi^2(x) = sum_i ((y(t_i; x) - y_i) / s_i)^2
 
