@@ -10,6 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import jaxves
 from jaxves import Numerics, cli, inference, pulses, units, waveforms
 
 import notebook_checks as notebooks
@@ -145,6 +146,21 @@ def test_model_jacobian_matches_central_differences():
     scale = np.max(np.abs(jac), axis=0)
     assert np.all(scale > 1e-2)  # the data depend on every parameter
     np.testing.assert_allclose(jac / scale, fd / scale, rtol=0, atol=1e-6)
+
+
+def test_the_signals_of_one_run():
+    """The deformation D = (AR - 1)/(AR + 1) and the pole TMP in volts (E0 a times the solver's) of the same run."""
+    setting = _setting()
+    ar, _ = inference.model_values(setting, TRUTH, TIMES)
+    deformation, _ = inference.model_values(setting, TRUTH, TIMES, "deformation")
+    volts, _ = inference.model_values(setting, TRUTH, TIMES, "tmp_pole")
+    np.testing.assert_allclose(deformation, (np.asarray(ar) - 1) / (np.asarray(ar) + 1), rtol=1e-13, atol=1e-15)
+    physics = jaxves.Physics(**SETUP.to_physics(0.9))
+    sol = jaxves.solve(setting.shape, physics, waveforms.stretch_time(PULSE, 1 / SETUP.t_c), TIMES[-1] / SETUP.t_c,
+                       NUMERICS, jaxves.SaveAt(ts=TIMES / SETUP.t_c))
+    np.testing.assert_allclose(volts, np.asarray(sol.ys["tmp_pole"]) * SETUP.E0 * SETUP.a, rtol=1e-9)
+    np.testing.assert_allclose(ar, sol.ys["aspect_ratio"], rtol=1e-9)
+    assert 0.05 < np.max(np.abs(volts)) < 1.5 * SETUP.E0 * SETUP.a  # charged, below the sphere's plateau 1.5 E0 a
 
 
 def test_capacitance_from_the_switch_frequency_inverts_the_closed_form():
