@@ -268,6 +268,8 @@ def model_values(setting: Setting, x: Mapping, times, signal: str = "aspect_rati
     """The model's signal at ``times`` [s] for the SI values ``x`` of the free parameters (pure,
     differentiable in x). Before the pulse (t < t0) the vesicle rests in its initial shape. ``n_steps``:
     the static steps per pulse segment (``_plan``); default planned at x (which must then be concrete)."""
+    if signal not in SIGNALS:
+        raise ValueError(f"model_values: signal {signal!r} is not one of {sorted(SIGNALS)}")
     if n_steps is None:
         n_steps, _ = _plan(setting, x, times, margin=1.0)
     physics, t_c = _physics(setting, x)
@@ -291,7 +293,7 @@ def _plan(setting: Setting, x: Mapping, times, margin: float = 1.5):
 
 
 # ----------------------------------------------------------------------------
-# parametrisation: u (unbounded) <-> x (SI, within bounds)
+# parametrisation: u in [0, SPAN] <-> x (SI, within bounds)
 # ----------------------------------------------------------------------------
 def _check_free(free, setting: Setting, measurement: Measurement) -> tuple:
     names = []
