@@ -31,6 +31,7 @@ import json
 import math
 import numbers
 import os
+import pathlib
 import re
 import sys
 import time
@@ -41,6 +42,7 @@ import equinox as eqx
 import numpy as np
 
 from . import driver, inference, io, plot, poration, presets, pulses, quantities, runtime, shapes, sweep, waveforms
+from ._atomic import replace_atomically
 from ._checks import format_interval, in_range
 from .config import (CHOICES, FIELD_TYPES, N_MULTIPLE, NUMERICS_FIELDS, PHYSICS_FIELDS, RANGES, Numerics, Physics,
                      field_problem)
@@ -1020,10 +1022,10 @@ def _fit_inputs(args):
 
 def fitted_spec(report, setting, measurement, name: str) -> RunSpec:
     """The RunSpec of the fitted run: the setup at the estimates, the pulse in t_c, to the last data time."""
-    x = report.estimates
-    setup = setting.setup.replace(**{k: v for k, (v, _) in x.items() if k not in inference.LINEAR})
-    t0 = x.get("t0", (0.0, 0.0))[0]
-    physics = Physics(**setup.to_physics(x.get("nu", (setting.nu, 0.0))[0]))
+    x = {k: v for k, (v, _) in report.estimates.items()}
+    setup = inference.setup_at(setting, x)
+    t0 = x.get("t0", 0.0)
+    physics = Physics(**setup.to_physics(x.get("nu", setting.nu)))
     return RunSpec(name=name, physics=physics, pulse=waveforms.stretch_time(setting.pulse, 1.0 / setup.t_c),
                    t_end=(float(measurement.times[-1]) - t0) / setup.t_c, numerics=setting.numerics,
                    start=setting.start, branch=setting.branch, dimensional=setup, source="jaxves fit")
@@ -1051,13 +1053,14 @@ def cmd_fit(args) -> int:
                              auto_save_every(spec.t_end, spec.numerics.dt), throw=False)
     nc = os.path.join(args.out, "fit.nc")
     io.save(result, nc, **_save_kwargs(spec))
-    curve = (np.asarray(result.t) * spec.dimensional.t_c + t0, np.asarray(_signal_of(result, data.signal, spec)))
+    curve = (np.asarray(result.t) * spec.dimensional.t_c + t0,
+             inference.signal_values(data.signal, np.asarray(result.aspect_ratio), np.asarray(result.tmp_pole),
+                                     spec.dimensional))
     png = plot.fit_figure(report, data, os.path.join(args.out, "fit.png"), curve=curve)
     record = report.to_json() | {"data": os.path.abspath(args.data), "config": os.path.abspath(args.config),
                                  "signal": data.signal, "points": data.size,
                                  "numerics": {"n": setting.numerics.n, "dt": setting.numerics.dt}}
-    from ._atomic import replace_atomically
-    replace_atomically(out_json, lambda tmp: open(tmp, "w").write(json.dumps(record, indent=2) + "\n"))
+    replace_atomically(out_json, lambda tmp: pathlib.Path(tmp).write_text(json.dumps(record, indent=2) + "\n"))
     for name, (value, sigma) in report.estimates.items():
         print(f"{name} = {value:.6g} +- {sigma:.3g} {inference.FREE[name]}")
     print(f"chi2 = {report.chi2:.4g} for {report.dof} degrees of freedom; {report.simulations} simulations in "
@@ -1066,16 +1069,6 @@ def cmd_fit(args) -> int:
         print(f"warning: {note}", file=err)
     print("Files: " + ", ".join([out_json, png, nc]))
     return 0 if report.converged and result.status == 0 else 1
-
-
-def _signal_of(result, signal: str, spec: RunSpec):
-    """The measured signal of a Result at every step (aspect ratio, deformation or pole TMP in volts)."""
-    ar = np.asarray(result.aspect_ratio)
-    if signal == "aspect_ratio":
-        return ar
-    if signal == "deformation":
-        return (ar - 1.0) / (ar + 1.0)
-    return np.asarray(result.tmp_pole) * spec.dimensional.potential_scale
 
 
 #: the scenes of jaxves init: name -> (what it shows, the configuration it writes out in full)

@@ -52,7 +52,7 @@ from .solver import SaveAt, plan_steps, solve
 from .units import UNITS, DimensionalSetup
 from .waveforms import stretch_time
 
-__all__ = ["FREE", "SIGNALS", "Measurement", "Setting", "FitReport", "fit", "model_values",
+__all__ = ["FREE", "SIGNALS", "Measurement", "Setting", "FitReport", "fit", "model_values", "signal_values", "setup_at",
            "capacitance_from_switch_frequency", "switch_frequency_from_scan", "NotIdentifiableWarning"]
 
 #: parameters a fit may free: name -> SI unit. The setup's fields (``jaxves.units.UNITS``) that the
@@ -243,15 +243,15 @@ class Setting(eqx.Module):
 
 def _physics(setting: Setting, x: Mapping):
     """(Physics, t_c [s]) at the SI values x of the free parameters."""
-    setup = _setup_at(setting, x)
+    setup = setup_at(setting, x)
     groups = setup.to_physics(x.get("nu", setting.nu))
     if setting.setup.mu_i is None and "mu_i" not in x:
         groups["lam"] = 1.0  # equal viscosities stay exactly so (the program without the double layer)
     return Physics(**groups), setup.t_c
 
 
-def _setup_at(setting: Setting, x: Mapping) -> DimensionalSetup:
-    """The setup with the free setup fields of x."""
+def setup_at(setting: Setting, x: Mapping) -> DimensionalSetup:
+    """The setting's setup with the free setup fields of x (SI values; nu and t0 are not setup fields)."""
     return setting.setup.replace(**{k: v for k, v in x.items() if k not in LINEAR})
 
 
@@ -277,12 +277,17 @@ def model_values(setting: Setting, x: Mapping, times, signal: str = "aspect_rati
     ts = jnp.maximum((jnp.asarray(times) - t0) / t_c, 0.0)
     pulse = stretch_time(setting.pulse, 1.0 / t_c)
     sol = solve(_initial_shape(setting, x), physics, pulse, ts[-1], setting.numerics, SaveAt(ts=ts), n_steps=n_steps)
+    return signal_values(signal, sol.ys["aspect_ratio"], sol.ys["tmp_pole"], setup_at(setting, x)), sol.status
+
+
+def signal_values(signal: str, aspect_ratio, tmp_pole, setup: DimensionalSetup):
+    """The measured signal (``SIGNALS``) of a run's aspect ratio and pole TMP (in E0 a): the aspect ratio,
+    D = (AR - 1) / (AR + 1), or the TMP in volts."""
     if signal == "aspect_ratio":
-        return sol.ys["aspect_ratio"], sol.status
+        return aspect_ratio
     if signal == "deformation":
-        ar = sol.ys["aspect_ratio"]
-        return (ar - 1.0) / (ar + 1.0), sol.status
-    return sol.ys["tmp_pole"] * _setup_at(setting, x).potential_scale, sol.status
+        return (aspect_ratio - 1.0) / (aspect_ratio + 1.0)
+    return tmp_pole * setup.potential_scale
 
 
 def _plan(setting: Setting, x: Mapping, times, margin: float = 1.5):
@@ -524,11 +529,18 @@ def _misfits(points, names, box, setting, signal, times, data, weights) -> np.nd
 @eqx.filter_jit
 def _batched_misfit(points, names, box, setting, signal, times, data, weights, n_steps):
     def chi2(u):
-        values, status = model_values(setting, _to_x(u, names, box), times, signal, n_steps)
-        ok = (status == 0) & jnp.all(jnp.isfinite(values))
-        return jnp.where(ok, jnp.sum(((values - data) * weights) ** 2), jnp.inf)
+        r, ok = _weighted_residuals(u, names, box, setting, signal, times, data, weights, n_steps)
+        return jnp.where(jnp.all(ok), jnp.sum(r**2), jnp.inf)
 
     return jax.vmap(chi2)(points)
+
+
+def _weighted_residuals(u, names, box, setting, signal, times, data, weights, n_steps):
+    """((model - data) * weights at u, whether each point counts): not where u is past the bounds or the run
+    went unstable (parameters far from the data)."""
+    values, status = model_values(setting, _to_x(u, names, box), times, signal, n_steps)
+    ok = (status == 0) & jnp.all((u >= 0.0) & (u <= SPAN)) & jnp.isfinite(values)
+    return (values - data) * weights, ok
 
 
 class _Run(NamedTuple):
@@ -565,12 +577,9 @@ def _concrete_x(u, names, box) -> dict:
 @eqx.filter_jit
 def _least_squares(u0, names, box, setting, signal, times, data, weights, rtol, max_steps, n_steps):
     """(u, weighted residuals and their Jacobian at u, iterations, success) of Levenberg-Marquardt from u0."""
-    def residuals(u):
-        values, status = model_values(setting, _to_x(u, names, box), times, signal, n_steps)
-        # a step past the bounds, or a run that went unstable (parameters far from the data), gives a
-        # residual that no step accepts
-        ok = (status == 0) & jnp.all((u >= 0.0) & (u <= SPAN)) & jnp.isfinite(values)
-        return jnp.where(ok, (values - data) * weights, FAILED_RESIDUAL)
+    def residuals(u):  # a point that does not count gets a residual that no step accepts
+        r, ok = _weighted_residuals(u, names, box, setting, signal, times, data, weights, n_steps)
+        return jnp.where(ok, r, FAILED_RESIDUAL)
 
     solver = optx.LevenbergMarquardt(rtol=rtol, atol=rtol)
     f = _with_jacobian(residuals)
