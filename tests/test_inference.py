@@ -338,7 +338,7 @@ def test_notebook_pair_in_sync():
     notebooks.assert_pair_in_sync(NOTEBOOK, checks=NOTEBOOK_CHECKS, animations=0)
 
 
-@pytest.mark.slow  # ~3 min
+@pytest.mark.slow  # the notebook at n = 12 (not timed)
 def test_notebook_smoke(tmp_path):
     nb = notebooks.execute(NOTEBOOK, tmp_path / "figures", smoke=True, timeout=1800)
     assert "CHECK FAILED" not in notebooks.printed(nb)
@@ -346,7 +346,7 @@ def test_notebook_smoke(tmp_path):
     assert len(pngs) == len(list((tmp_path / "figures").glob("*.png"))) == 2
 
 
-@pytest.mark.slow  # ~10 min
+@pytest.mark.slow  # ~8 min
 def test_notebook_full():
     """The full notebook: writes notebooks/figures/fit_*.png and, once its checks pass, the .ipynb's outputs."""
     jupytext = pytest.importorskip("jupytext")
