@@ -8,8 +8,8 @@ seed's pulses in its dimensional setting.
 2. A deforming vesicle that porates (a = 10 um, sigma_e = 1e-4 S/m, E0 = 1 kV/cm, UP(t_m), a stiff
    membrane kappa_b = 1e-17 J so that chi = 0.01): AR(t) and ln N(t) against n and dt, and the
    change of AR that the pores make.
-3. The same vesicle at E0 = 0.1 kV/cm (pole TMP below 0.15 V): CPU time and AR with and without
-   poration.
+3. The same vesicle at E0 = 0.1 kV/cm (pole TMP below 0.15 V) and at 1 kV/cm: CPU time and AR
+   with and without poration.
 4. The seed's pulses (beta = 2 DC for t_m against its two-step pulse two-step-late, and beta = 4.6
    DC) in the seed's dimensional setting (a = 10 um, sigma_e = 1e-5 or 1e-4 S/m; E0 from beta):
    largest pole TMP in volts, largest density and porated fraction, with the mechanics of the preset.
@@ -100,20 +100,21 @@ def deforming_rows():
     return rows, float(np.max(np.abs(ref_ar - bare)))
 
 
-def below_threshold_rows(repeats=5):
-    """AR difference and CPU with and without poration below threshold, at the deforming vesicle's resolution
-    (n = 32, dt = 0.01, 1400 steps): the compiled programs warm, the runs interleaved, the fastest of
-    ``repeats`` each (the spread of a 2-core machine is larger than the overhead measured)."""
-    weak = VESICLE.replace(E0=1e4)
+def cost_rows(E0, repeats=5):
+    """AR difference and CPU with and without poration at field E0 [V/m], at the deforming vesicle's
+    resolution (n = 32, dt = 0.01, 1400 steps): the compiled programs warm, the runs interleaved, the
+    fastest of ``repeats`` each (the spread of a 2-core machine is larger than the overhead measured)."""
+    setup = VESICLE.replace(E0=E0)
     out = {porated: dict(cpu=[]) for porated in (False, True)}
     for _ in range(repeats):
         for porated in (False, True):
-            ar, lp, tmp, cpu, _ = vesicle_run(weak, pulses.unipolar(10.5), 14.0, 32, 0.01, porated)
-            out[porated].update(ar=ar, max_tmp_V=float(tmp.max() * weak.E0 * weak.a), max_log_pores=float(lp.max()))
+            ar, lp, tmp, cpu, _ = vesicle_run(setup, pulses.unipolar(10.5), 14.0, 32, 0.01, porated)
+            out[porated].update(ar=ar, max_tmp_V=float(tmp.max() * setup.E0 * setup.a), max_log_pores=float(lp.max()))
             out[porated]["cpu"].append(cpu)
-    return dict(cpu_without=min(out[False]["cpu"]), cpu_with=min(out[True]["cpu"]), max_tmp_V=out[True]["max_tmp_V"],
-                cpu_all_without=out[False]["cpu"], cpu_all_with=out[True]["cpu"],
-                max_log_pores=out[True]["max_log_pores"], ar_difference=float(np.max(np.abs(out[True]["ar"] - out[False]["ar"]))))
+    return dict(E0_kV_per_cm=E0 * 1e-5, cpu_without=min(out[False]["cpu"]), cpu_with=min(out[True]["cpu"]),
+                max_tmp_V=out[True]["max_tmp_V"], cpu_all_without=out[False]["cpu"], cpu_all_with=out[True]["cpu"],
+                max_log_pores=out[True]["max_log_pores"],
+                ar_difference=float(np.max(np.abs(out[True]["ar"] - out[False]["ar"]))))
 
 
 def seed_rows():
@@ -141,13 +142,13 @@ def seed_rows():
 def main():
     rigid, picture = rigid_rows()
     deforming, pore_effect = deforming_rows()
-    below = below_threshold_rows()
+    costs = [cost_rows(E0) for E0 in (1e4, 1e5)]
     seed = seed_rows()
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     out = os.path.join(HERE, "results", "poration")
     with open(out + ".json", "w") as fh:
         json.dump(dict(date=stamp, machine=platform.node(), rigid=rigid, picture=picture, deforming=deforming,
-                       pore_effect_on_ar=pore_effect, below_threshold=below, seed=seed), fh, indent=1)
+                       pore_effect_on_ar=pore_effect, cost=costs, seed=seed), fh, indent=1)
     lines = [f"# Electroporation coupled to deformation ({stamp})", "",
              f"Command: `python benchmarks/poration.py` on {platform.node()} ({os.cpu_count()} cores); "
              "pore model and literature parameters of `jaxves.poration` (DEFAULTS).", "",
@@ -170,11 +171,16 @@ def main():
     lines += [f"| {r['n']} | {r['dt']:g} | {r['status']} | {r['ar_error']:.2e} | {r['pole_log_pores_error']:.2e} | "
               f"{r['max_log_pores']:.2f} | {r['max_tmp_V']:.3f} | {r['cpu']:.1f} |" for r in deforming]
     lines += ["", f"The pores change AR(t) by at most {pore_effect:.2e} (n = 32, dt = 0.0025, with against without).", "",
-              "## 3. Below threshold", "",
-              f"The same vesicle at E0 = 0.1 kV/cm, n = 32, dt = 0.01 (fastest of 5 interleaved warm runs): largest pole TMP {below['max_tmp_V']:.3f} V, "
-              f"largest ln N/N0 {below['max_log_pores']:.2e}; AR with and without poration differ by "
-              f"{below['ar_difference']:.1e}; CPU {below['cpu_with']:.2f} s with, {below['cpu_without']:.2f} s without "
-              f"({below['cpu_with'] / below['cpu_without']:.2f}x).", "",
+              "## 3. Cost below and above threshold", "",
+              "The same vesicle, n = 32, dt = 0.01, 1400 steps, with and without poration (fastest of 5 interleaved "
+              "warm runs, CPU s of both cores). Below threshold the pores' conductance after every step stays under "
+              "`poration.COUPLING_FLOOR` and the charging is the program without poration; above it every coupled "
+              "step adds PORATION_NEWTON = 4 solves of the charging.", "",
+              "| E0 (kV/cm) | max pole TMP (V) | max ln N/N0 | AR difference | CPU with | CPU without | ratio |",
+              "|---|---|---|---|---|---|---|"]
+    lines += [f"| {c['E0_kV_per_cm']:g} | {c['max_tmp_V']:.3f} | {c['max_log_pores']:.2e} | {c['ar_difference']:.1e} | "
+              f"{c['cpu_with']:.2f} | {c['cpu_without']:.2f} | {c['cpu_with'] / c['cpu_without']:.2f}x |" for c in costs]
+    lines += ["",
               "## 4. The seed's pulses in its dimensional setting", "",
               "a = 10 um, C_m = 1 uF/cm^2, sigma_r = 0.1, E0 from the preset's beta (`units.seed_typical(sigma_e)."
               "with_beta`), the preset's chi and nu; n = 24, dt = 0.01, to t = 21.", "",

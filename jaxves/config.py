@@ -45,6 +45,9 @@ RANGES = {
     "switch_window": (0.0, 1e3, False, False),
     "steps_per_scale": (4, math.inf, False, False),
     "field_tolerance": (0.0, 1.0, True, False),
+    "rtol": (0.0, 0.1, False, False),
+    "atol": (0.0, 0.1, True, False),
+    "max_steps": (1, 1e8, False, False),
 }
 #: fields with a fixed set of values
 CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS}
@@ -153,6 +156,11 @@ class Numerics(eqx.Module):
         field_tolerance, else 'resolved' (``jaxves.fieldmodel``).
     field_tolerance: the aspect-ratio error the 'auto' field model accepts from the
         averaged model.
+    rtol, atol: error-controlled steps where rtol > 0 (``jaxves.adaptive``): each step's local
+        error estimate is kept below atol + rtol |x| (shape, TMP; area and volume drift per
+        step below atol + rtol); dt is then the largest step and switch_start * dt the first
+        step of every pulse segment. rtol = 0 (default): the planned fixed steps above.
+    max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
     """
 
     n: int = eqx.field(static=True, default=32)
@@ -171,14 +179,28 @@ class Numerics(eqx.Module):
     steps_per_scale: int = eqx.field(static=True, default=32)
     field_model: str = eqx.field(static=True, default="auto")
     field_tolerance: float = eqx.field(static=True, default=1e-3)
+    rtol: float = eqx.field(static=True, default=0.0)
+    atol: float = eqx.field(static=True, default=1e-6)
+    max_steps: int = eqx.field(static=True, default=100_000)
 
     def __check_init__(self):
         _check_fields(self)
         if self.n % self.nodes_per_panel:
             raise ValueError(f"nodes_per_panel = {self.nodes_per_panel} must divide n = {self.n}")
-        if 0 < self.switch_window < self.dt:
+        if 0 < self.switch_window < self.dt and not self.adaptive:
             raise ValueError(f"switch_window = {self.switch_window} must be 0 (equal steps) or >= dt = {self.dt} "
                              "(the graded steps then grow by at most 2x per step)")
+
+    @property
+    def adaptive(self) -> bool:
+        """True when the steps are error-controlled (rtol > 0)."""
+        return self.rtol > 0
+
+    def require_fixed_steps(self, what: str) -> None:
+        """Refuse error-controlled steps where ``what`` plans fixed steps (before any compile)."""
+        if self.adaptive:
+            raise ValueError(f"{what} takes planned fixed steps: numerics.rtol = {self.rtol} must be 0 there "
+                             "(error-controlled steps run through jaxves.solve)")
 
     @property
     def mirror(self) -> bool:

@@ -206,6 +206,7 @@ def experiment(physics: Physics, pulse, t_end: float, numerics: Numerics | None 
     """
     require_x64()
     numerics = Numerics(n=16, dt=0.1) if numerics is None else numerics
+    numerics.require_fixed_steps("pulse design (reverse-mode gradients)")
     if not isinstance(physics, Physics):
         raise TypeError("physics must be a jaxves.Physics")
     t_end = float(t_end)

@@ -77,6 +77,7 @@ def _checked(shape, physics, numerics, t_end):
     numerics = Numerics() if numerics is None else numerics
     if not isinstance(numerics, Numerics):
         raise TypeError("numerics must be a jaxves.Numerics")
+    numerics.require_fixed_steps("simulate (and jaxves run)")
     if not isinstance(physics, Physics):
         raise TypeError("physics must be a jaxves.Physics")
     check_range("t_end", t_end, 0.0, 1e6, low_open=True)

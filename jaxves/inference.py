@@ -231,6 +231,7 @@ class Setting(eqx.Module):
             raise TypeError("Setting: setup must be a jaxves.units.DimensionalSetup (SI units)")
         self.setup, self.nu, self.pulse = setup, float(nu), pulse
         self.numerics = Numerics() if numerics is None else numerics
+        self.numerics.require_fixed_steps("fit (its steps are planned once for every estimate)")
         self.start, self.branch = start, branch
         self.shape = initial_shape(self.nu, self.numerics.n, start, branch)
 

@@ -56,6 +56,7 @@ STATUS_NAN = 1
 STATUS_AREA = 2
 STATUS_VOLUME = 3
 STATUS_CROSSING = 4
+STATUS_STEPS = 5
 STATUS_MESSAGES = {
     STATUS_OK: "ok",
     STATUS_NAN: "non-finite values (numerical blow-up): reduce dt or increase n",
@@ -64,6 +65,8 @@ STATUS_MESSAGES = {
     STATUS_VOLUME: ("volume drift above numerics.max_volume_drift: reduce dt (the usual cause: a time-step error "
                     "in fast dynamics, strong fields or the first time unit after a switch), or increase n"),
     STATUS_CROSSING: "the generating curve crossed the symmetry axis (self-intersection): increase n or reduce dt",
+    STATUS_STEPS: ("the error-controlled steps used numerics.max_steps attempts before t_end: raise max_steps, "
+                   "or loosen numerics.rtol / atol"),
 }
 
 
@@ -241,13 +244,12 @@ class Stepper(eqx.Module):
         """(phi_m, phi_i, q) of the charging coupled with the pore density N (``jaxves.poration``):
         gamma phi - phi_hat = dt (E_n,out(phi) - g(N(phi)) phi), N(phi) the BDF pore update at TMP phi.
         PORATION_NEWTON Newton iterations on phi from the solve at the resting conductance ``resting``
-        (the pores' conductance linearised node by node: g + phi dg/dphi on the diagonal), each taken
-        only where the pores conduct more than poration.COUPLING_FLOOR (else the resting solve stands,
-        as without poration). The test sits inside the static loop, not around it: on the CPU backend
-        a conditional around the whole loop slowed every step even when not taken (the cost of
-        poration below threshold: benchmarks/poration.py, section 3)."""
+        (the pores' conductance linearised node by node: g + phi dg/dphi on the diagonal), taken only
+        where the pores would conduct more than poration.COUPLING_FLOOR after the resting step (else
+        the resting solve stands: the program without poration, to round-off; the cost of poration
+        below threshold: benchmarks/poration.py, section 3)."""
         poration, g_rest = self.physics.poration, self.physics.conductance
-        coupled = poration.is_coupled(pores_hat)
+        coupled = poration.is_coupled(poration.implicit_density(pores_hat, gamma, dt, resting[0]))
 
         def newton(solution):
             phi = solution[0]
@@ -257,8 +259,10 @@ class Stepper(eqx.Module):
             return op.implicit_charge(phi_hat + dt * dg * phi**2, level, gamma, dt,
                                       g_rest + poration.conductance(n_new) + dg * phi)
 
-        return jax.lax.fori_loop(0, PORATION_NEWTON,
-                                 lambda _, solution: jax.lax.cond(coupled, newton, lambda s: s, solution), resting)
+        def iterate(solution):
+            return jax.lax.fori_loop(0, PORATION_NEWTON, lambda _, s: newton(s), solution)
+
+        return jax.lax.cond(coupled, iterate, lambda s: s, resting)
 
     def _averaged(self, frozen, geo, layers, level):
         """Steps 1-2 of the period-averaged model (numerics.field_model = 'averaged'): the
@@ -353,10 +357,11 @@ def make_step(physics: Physics, numerics: Numerics, rule: quadrature.Rule | None
     """
     if rule is None:
         rule = quadrature.rule(numerics.n, numerics.nodes_per_panel, numerics.panel_order)
-    # the fields that only plan the steps (dt, the graded steps after switches) are set to their
+    # the fields that only plan the steps (dt, the graded steps after switches, the tolerances of
+    # error-controlled steps: jaxves.adaptive.Limits carries them as arrays) are set to their
     # defaults in the step's static numerics, so that one compiled program serves every dt
     planning = {name: getattr(Numerics, name)
-                for name in ("dt", "switch_start", "switch_window", "steps_per_scale", "field_tolerance")}
+                for name in ("dt", "switch_start", "switch_window", "steps_per_scale", "field_tolerance", "rtol", "atol")}
     if physics.poration is not None and omega is not None:
         raise ValueError("poration needs the time-resolved field (numerics.field_model = 'resolved'): the pore "
                          "creation rate follows the instantaneous TMP, which the period-averaged model does not have")

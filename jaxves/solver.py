@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import electric, fieldmodel, outputs, waveforms
+from . import adaptive, electric, fieldmodel, outputs, waveforms
 from ._checks import check_range, is_concrete, require_x64
 from .config import Numerics, Physics
 from .geometry import Shape, with_resolution
@@ -72,8 +72,11 @@ class Solution(eqx.Module):
     steps: {'t' and scalar names: (steps,)} at every step end (padding steps repeat the last
     state), or None; state: the final integrator State (``state.shape``: the final Shape);
     status: integer STATUS_* code (0 ok; ``integrate.STATUS_MESSAGES``), one per vmap member;
-    fail_time: time of the failed step (nan if none); steps_taken: steps that advanced.
+    fail_time: time of the failed step (nan if none); steps_taken: steps that advanced;
+    steps_rejected: steps the error control rejected (0 with fixed steps).
     After a failure the state stays at the last good step and later saved values are nan.
+    With error-controlled steps (numerics.rtol > 0) ``steps`` has numerics.max_steps entries,
+    nan after the last step.
     """
 
     ts: jax.Array
@@ -85,6 +88,7 @@ class Solution(eqx.Module):
     status: jax.Array
     fail_time: jax.Array
     steps_taken: jax.Array
+    steps_rejected: jax.Array
 
     @property
     def ok(self) -> bool:
@@ -330,14 +334,18 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
         check_range("t_end", t_end, 0.0, 1e6, low_open=True)
     numerics = fieldmodel.resolve(shape, physics, pulse, t_end, numerics)
     pulse, omega = field_drive(pulse, numerics)
-    if n_steps is None:
-        n_steps = plan_steps(pulse, t_end, numerics)
-    n_steps = tuple(int(c) for c in n_steps)
-    if len(n_steps) != pulse.n_segments:
-        raise ValueError(f"n_steps = {n_steps} must have one entry per pulse segment ({pulse.n_segments})")
+    if numerics.adaptive and n_steps is not None:
+        raise ValueError("n_steps plans fixed steps; numerics.rtol > 0 takes error-controlled steps (pass one)")
     shape, numerics = prepare(shape, numerics)
     ts = _times(saveat.ts, "ts", t_end, t_end)
     frame_ts = _times(saveat.frames, "frames", t_end, np.zeros(0))
+    if numerics.adaptive:
+        sol = _solve_adaptive(make_step(physics, numerics, omega=omega), pulse, adaptive.limits(pulse, numerics), shape,
+                              t_end, ts, frame_ts, saveat.steps)
+        return _thrown(sol) if throw else sol
+    n_steps = tuple(int(c) for c in (plan_steps(pulse, t_end, numerics) if n_steps is None else n_steps))
+    if len(n_steps) != pulse.n_segments:
+        raise ValueError(f"n_steps = {n_steps} must have one entry per pulse segment ({pulse.n_segments})")
     total = sum(n_steps)
     group = int(checkpoint_every) if checkpoint_every else max(1, int(round(math.sqrt(total))))
     _, dts, levels = pulse.step_times(t_end, n_steps, step_ramp(pulse, numerics))
@@ -346,10 +354,13 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     restarts = jnp.pad(jnp.asarray(pulse.restarts(n_steps)), (0, pad))
     stepper = make_step(physics, numerics, omega=omega)
     sol = _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, saveat.steps, group, total)
-    if throw:
-        sol = eqx.error_if(sol, sol.status != STATUS_OK, "jaxves.solve: the run went unstable (status != 0); "
-                           "reduce numerics.dt or increase numerics.n, or pass throw=False to get the partial Solution")
-    return sol
+    return _thrown(sol) if throw else sol
+
+
+def _thrown(sol):
+    return eqx.error_if(sol, sol.status != STATUS_OK, "jaxves.solve: the run went unstable or ran out of steps "
+                        "(status != 0; integrate.STATUS_MESSAGES says why): reduce numerics.dt (or rtol) or "
+                        "increase numerics.n, or pass throw=False to get the partial Solution")
 
 
 def step_ramp(pulse, numerics):
@@ -365,13 +376,43 @@ def _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, record_steps, gr
     save_ts = jnp.concatenate([ts, frame_ts])
     state, hist, rows, row_levels, steps = advance(stepper, state, hist, dts, levels, restarts, save_ts, record_steps,
                                                    group)
+    if steps is not None:
+        steps = {k: v[:total] for k, v in steps.items()}
+    taken = jnp.sum((dts > 0) & (jnp.cumsum(dts) <= state.t * (1 + 1e-12)))
+    return _solution(stepper, state, fields0, level0, ts, frame_ts, rows, row_levels, steps, taken, jnp.asarray(0))
+
+
+@eqx.filter_jit
+def _solve_adaptive(stepper, drive, lim, shape, t_end, ts, frame_ts, record_steps):
+    """``_solve`` with error-controlled steps (``jaxves.adaptive``)."""
+    level0 = adaptive.step_level(drive, jnp.asarray(0.0), jnp.asarray(0.0))
+    state, hist, fields0 = start_fields(stepper, shape, level0)
+    save_ts = jnp.concatenate([ts, frame_ts])
+    save = (jnp.full(save_ts.shape + fields0.shape, jnp.nan), jnp.full(save_ts.shape, jnp.nan), save_ts)
+    record = None
+    if record_steps:
+        blank = _step_scalars(stepper, state, level0)
+        rows = {k: jnp.full((lim.max_steps,), jnp.nan) for k in blank}
+
+        def write(rows, index, state, level):
+            return {k: rows[k].at[index].set(v) for k, v in _step_scalars(stepper, state, level).items()}
+
+        record = (write, rows)
+    state, hist, ctrl, save, steps = adaptive.advance_adaptive(
+        stepper, drive, lim, state, hist, adaptive.start_control(lim, hist), t_end, save,
+        lambda *args: _save_step(stepper, *args), record)
+    return _solution(stepper, state, fields0, level0, ts, frame_ts, save[0], save[1], steps, ctrl.accepted,
+                     ctrl.rejected)
+
+
+def _solution(stepper, state, fields0, level0, ts, frame_ts, rows, row_levels, steps, taken, rejected):
+    """The Solution of a run's final state and saved rows (rows at t <= 0: the initial fields)."""
+    save_ts = jnp.concatenate([ts, frame_ts])
     at_start = save_ts <= 0.0
     rows = jnp.where(at_start[:, None, None], fields0, rows)
     row_levels = jnp.where(at_start, level0, row_levels)
     m = ts.shape[0]
     frames = {name: rows[m:, i] for i, name in enumerate(outputs.NODE_NAMES)}
-    if steps is not None:
-        steps = {k: v[:total] for k, v in steps.items()}
-    return Solution(ts=ts, ys=rows_to_scalars(rows[:m], row_levels[:m], stepper.physics.poration), frame_ts=frame_ts, frames=frames,
-                    steps=steps, state=state, status=state.status, fail_time=state.fail_time,
-                    steps_taken=jnp.sum((dts > 0) & (jnp.cumsum(dts) <= state.t * (1 + 1e-12))))
+    return Solution(ts=ts, ys=rows_to_scalars(rows[:m], row_levels[:m], stepper.physics.poration), frame_ts=frame_ts,
+                    frames=frames, steps=steps, state=state, status=state.status, fail_time=state.fail_time,
+                    steps_taken=taken, steps_rejected=rejected)

@@ -435,6 +435,7 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
     Raises:
         ValueError for bad input or a file from a different sweep; TypeError without float64.
     """
+    numerics.require_fixed_steps("sweeps (members share one planned step schedule)")
     require_x64()
     t_end, batching, devices = _checked_settings(base_physics, numerics, t_end, batching, devices)
     plan = _plan_members(base_physics, make_pulse, grid, product, t_end, numerics, shape, branch, series_dt)

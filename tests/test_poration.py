@@ -66,15 +66,17 @@ def test_poration_is_second_order_in_dt():
 
 def test_without_pores_near_threshold_the_run_is_the_unporated_run():
     """A deforming vesicle (sigma_e = 1e-4 S/m, E0 = 0.1 kV/cm: pole TMP below 0.15 V) with poration
-    on gives the same aspect ratio as without to 1e-8: the pores' conductance stays below
-    poration.COUPLING_FLOOR and the charging is not coupled to it."""
+    on gives the same aspect ratio as without (the issue's criterion: to 1e-8): the pores' conductance
+    after every step stays below poration.COUPLING_FLOOR, so the Newton coupling is never taken and the
+    charging is the resting program, equal to round-off (1e-14). A test on the BDF history sum
+    (1.5 N/N0 on SBDF2 steps) instead of the density coupled every step: 2.8e-13 here, 1.25x the cost."""
     setup = units.seed_typical(sigma_e=1e-4, E0=1e4).replace(kappa_b=1e-17)
     base = jaxves.Physics(**setup.to_physics(0.9))
     porated = jaxves.Physics(**setup.to_physics(0.9), poration=jaxves.Poration(setup))
     ts = np.linspace(0, 6.0, 13)
     runs = [jaxves.solve(jaxves.initial_shape(0.9, 16), p, pulses.unipolar(4.0), 6.0, jaxves.Numerics(n=16, dt=0.05),
                          jaxves.SaveAt(ts=ts, frames=ts)) for p in (base, porated)]
-    np.testing.assert_allclose(runs[1].ys["aspect_ratio"], runs[0].ys["aspect_ratio"], atol=1e-8, rtol=0)
+    np.testing.assert_allclose(runs[1].ys["aspect_ratio"], runs[0].ys["aspect_ratio"], atol=1e-14, rtol=0)
     assert 0 < float(np.max(runs[1].frames["log_pores"])) < 1e-3  # the density itself is still integrated
 
 
