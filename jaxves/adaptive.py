@@ -151,19 +151,25 @@ def error_ratio(lim: Limits, stepper, ctrl, hist, out, t1):
 
 
 def advance_adaptive(stepper, drive, lim: Limits, state: State, hist, ctrl: Control, t_stop, save, save_step,
-                     record=None):
-    """Error-controlled steps from (state, hist, ctrl) until t_stop, a failure or numerics.max_steps
-    attempts in all (ctrl counts them). ``save_step(save, hist, state_before, state, out, level,
-    restart) -> (save, hist)`` writes the dense output of an accepted step; ``record(rows, index,
-    state, level) -> rows`` the per-step outputs (or None). Returns (state, hist, ctrl, save, rows)."""
+                     record=None, until=jnp.inf, budget=None):
+    """Error-controlled steps from (state, hist, ctrl) until t_stop (the last step lands on it), a
+    failure or lim.max_steps attempts in all (ctrl counts them); a chunk of a longer run also stops
+    after the step that passes ``until`` (without landing on it: the steps are those of one call)
+    or after ``budget`` attempts. ``save_step(save, hist, state_before, state, out, level, restart)
+    -> (save, hist)`` writes the dense output of an accepted step; ``record = (write, rows)``, with
+    ``write(rows, index, state, level) -> rows``, the per-step outputs of this call (or None).
+    Returns (state, hist, ctrl, save, rows)."""
     switch_times = jnp.asarray(drive.switch_times, jnp.float64)
     rows = None if record is None else record[1]
+    attempts0, accepted0 = ctrl.accepted + ctrl.rejected, ctrl.accepted
+    budget = lim.max_steps if budget is None else budget
 
     def going(carry):
         state, _, ctrl, _, _ = carry
         eps = 1e-12 * (1.0 + jnp.abs(t_stop))
-        return ((state.t < t_stop - eps) & (state.status == STATUS_OK)
-                & (ctrl.accepted + ctrl.rejected < lim.max_steps))
+        attempts = ctrl.accepted + ctrl.rejected
+        return ((state.t < t_stop - eps) & (state.t < until) & (state.status == STATUS_OK)
+                & (attempts < lim.max_steps) & (attempts - attempts0 < budget))
 
     def attempt(carry):
         state, hist, ctrl, save, rows = carry
@@ -196,11 +202,12 @@ def advance_adaptive(stepper, drive, lim: Limits, state: State, hist, ctrl: Cont
             accepted=ctrl.accepted + moved, rejected=ctrl.rejected + ~accept)
         if rows is not None:
             rows = jax.tree_util.tree_map(lambda a, b: jnp.where(moved, a, b),
-                                          record[0](rows, ctrl.accepted - 1, kept, level), rows)
+                                          record[0](rows, ctrl.accepted - accepted0 - 1, kept, level), rows)
         return kept, new_hist, ctrl, save, rows
 
     state, hist, ctrl, save, rows = jax.lax.while_loop(going, attempt, (state, hist, ctrl, save, rows))
-    exhausted = (state.status == STATUS_OK) & (state.t < t_stop - 1e-12 * (1.0 + jnp.abs(t_stop)))
+    exhausted = ((state.status == STATUS_OK) & (state.t < t_stop - 1e-12 * (1.0 + jnp.abs(t_stop)))
+                 & (ctrl.accepted + ctrl.rejected >= lim.max_steps))
     state = eqx.tree_at(lambda s: (s.status, s.fail_time), state,
                         (jnp.where(exhausted, STATUS_STEPS, state.status).astype(jnp.int32),
                          jnp.where(exhausted, state.t, state.fail_time)))

@@ -947,7 +947,9 @@ def cmd_run(args) -> int:
             warnings.simplefilter("ignore")  # a failure is reported in the summary instead
             result = driver.simulate(shape, spec.physics, spec.pulse, spec.t_end, spec.numerics, spec.save_every,
                                      throw=False, progress=progress, frames_per_chunk=frames_per_chunk,
-                                     on_chunk=on_chunk, checkpoint=checkpoint)
+                                     on_chunk=on_chunk,
+                                     # error-controlled steps keep the partial data file but not a checkpoint
+                                     checkpoint=None if spec.numerics.adaptive else checkpoint)
     except KeyboardInterrupt:
         progress.close()
         if saved:
@@ -1265,6 +1267,9 @@ _FIELD_HELP = {
     "steps_per_scale": "steps per period, decay time or sample spacing of a smooth waveform",
     "field_model": "resolved field, period-averaged AC field, or auto (averaged where its error bound allows)",
     "field_tolerance": "aspect-ratio error the auto field model accepts from the averaged model",
+    "rtol": "error-controlled steps where > 0: relative local error per step (dt is then the largest step)",
+    "atol": "absolute local error per step of the error-controlled steps",
+    "max_steps": "attempted steps an error-controlled run may take",
 }
 _DIMENSIONAL_HELP = {
     "nu": "reduced volume", "a": "equivalent radius (3 V / 4 pi)^(1/3)", "mu_e": "outer viscosity",

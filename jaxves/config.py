@@ -47,7 +47,7 @@ RANGES = {
     "field_tolerance": (0.0, 1.0, True, False),
     "rtol": (0.0, 0.1, False, False),
     "atol": (0.0, 0.1, True, False),
-    "max_steps": (1, 1e8, False, False),
+    "max_steps": (1, math.inf, False, False),
 }
 #: fields with a fixed set of values
 CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS}

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import checkpoint as checkpoints
-from . import fieldmodel, outputs
+from . import adaptive, fieldmodel, outputs
 from ._checks import check_range, require_x64
 from .config import Numerics, Physics
 from .diagnostics import Result
@@ -25,7 +25,7 @@ from .geometry import Shape, reduced_volume
 from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
 from .progress import ProgressBar
 from .shapes import initial_shape
-from .solver import advance, field_drive, plan_steps, prepare, start_fields, step_ramp
+from .solver import _save_step, _step_scalars, advance, field_drive, plan_steps, prepare, start_fields, step_ramp
 
 __all__ = ["simulate", "SimulationError", "frame_times"]
 
@@ -77,7 +77,6 @@ def _checked(shape, physics, numerics, t_end):
     numerics = Numerics() if numerics is None else numerics
     if not isinstance(numerics, Numerics):
         raise TypeError("numerics must be a jaxves.Numerics")
-    numerics.require_fixed_steps("simulate (and jaxves run)")
     if not isinstance(physics, Physics):
         raise TypeError("physics must be a jaxves.Physics")
     check_range("t_end", t_end, 0.0, 1e6, low_open=True)
@@ -126,56 +125,114 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     numerics = fieldmodel.resolve(shape, physics, pulse, t_end, numerics)
     pulse_steps, omega = field_drive(pulse, numerics)
     stepper = make_step(physics, numerics, omega=omega)
-    n_steps = plan_steps(pulse_steps, t_end, numerics)
-    _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_ramp(pulse_steps, numerics)))
-    restarts = pulse_steps.restarts(n_steps)
-    level0 = jnp.asarray(levels[0])
+    if numerics.adaptive:
+        if checkpoint is not None:
+            raise ValueError("checkpoint needs planned fixed steps (numerics.rtol = 0)")
+        level0 = adaptive.step_level(pulse_steps, jnp.asarray(0.0), jnp.asarray(0.0))
+    else:
+        n_steps = plan_steps(pulse_steps, t_end, numerics)
+        _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_ramp(pulse_steps, numerics)))
+        restarts = pulse_steps.restarts(n_steps)
+        level0 = jnp.asarray(levels[0])
     state, hist, fields0, scalars0, nu_shape = _start(stepper, shape, level0)
     if abs(float(nu_shape) - float(physics.nu)) > 1e-3:
         warnings.warn(f"the initial shape has reduced volume {float(nu_shape):.4f}, physics.nu = {float(physics.nu):.4f}")
     times = frame_times(t_end, save_every)
-    chunks = _chunks(np.cumsum(dts), times, int(steps_per_chunk), int(frames_per_chunk))
-    length = int(steps_per_chunk)
     metadata = dict(pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
-                    symmetry=numerics.symmetry, field_model=numerics.field_model, steps=int(dts.size))
+                    symmetry=numerics.symmetry, field_model=numerics.field_model,
+                    **(dict(rtol=numerics.rtol, atol=numerics.atol) if numerics.adaptive else dict(steps=int(dts.size))))
     if physics.poration is not None:
         metadata["poration"] = dict(resting_density=physics.poration.resting_density, volts=physics.poration.volts)
     record = Record(scalars0, np.asarray(fields0), float(level0), metadata)
     bar = ProgressBar(t_end) if progress is True else progress
-    key = checkpoints.fingerprint(shape, physics, checkpoints.settings(numerics), dts, levels, restarts, times,
-                                  (steps_per_chunk, frames_per_chunk)) if checkpoint is not None else ""
-    first = 0
-    if checkpoint is not None and os.path.exists(checkpoint):
-        first, (state, hist), recorded = checkpoints.load(checkpoint, key, (state, hist))
-        record.restore(recorded)
-    status = int(state.status)
-    for index, (begin, end, group) in enumerate(chunks[first:], start=first):
-        if status != STATUS_OK:
-            break
-        pad = length - (end - begin)
-        save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
-        state, hist, rows, row_levels, scalars = advance(
-            stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
-            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(np.pad(restarts[begin:end], (0, pad))),
-            jnp.asarray(save_ts), True, length)
-        record.add(scalars, end - begin, group, rows, row_levels)
-        status = int(state.status)
-        if checkpoint is not None:
-            checkpoints.save(checkpoint, key, index + 1, (state, hist), record.arrays())
+
+    def after_chunk(state):
         if bar is not None:
             bar(float(state.t), t_end)
         if on_chunk is not None:
-            on_chunk(record.result(status, float(state.fail_time)))
+            on_chunk(record.result(int(state.status), float(state.fail_time)))
+
+    if numerics.adaptive:
+        state = _run_adaptive(stepper, pulse_steps, numerics, state, hist, t_end, times, record, after_chunk,
+                              int(steps_per_chunk), int(frames_per_chunk))
+    else:
+        state = _run_fixed(stepper, shape, physics, numerics, state, hist, dts, levels, restarts, times, record,
+                           after_chunk, int(steps_per_chunk), int(frames_per_chunk), checkpoint)
     if progress is True:
         bar.close()
-    if checkpoint is not None and os.path.exists(checkpoint):
-        os.remove(checkpoint)
+    status = int(state.status)
     result = record.result(status, float(state.fail_time))
     if status != STATUS_OK and throw:
         raise SimulationError(result.message, result)
     if status != STATUS_OK:
         warnings.warn(result.message)
     return result
+
+
+def _run_fixed(stepper, shape, physics, numerics, state, hist, dts, levels, restarts, times, record, after_chunk,
+               steps_per_chunk, frames_per_chunk, checkpoint):
+    """The planned steps in compiled chunks (checkpointed after every chunk where asked); the final state."""
+    chunks = _chunks(np.cumsum(dts), times, steps_per_chunk, frames_per_chunk)
+    key = checkpoints.fingerprint(shape, physics, checkpoints.settings(numerics), dts, levels, restarts, times,
+                                  (steps_per_chunk, frames_per_chunk)) if checkpoint is not None else ""
+    first = 0
+    if checkpoint is not None and os.path.exists(checkpoint):
+        first, (state, hist), recorded = checkpoints.load(checkpoint, key, (state, hist))
+        record.restore(recorded)
+    for index, (begin, end, group) in enumerate(chunks[first:], start=first):
+        if int(state.status) != STATUS_OK:
+            break
+        pad = steps_per_chunk - (end - begin)
+        save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
+        state, hist, rows, row_levels, scalars = advance(
+            stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
+            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(np.pad(restarts[begin:end], (0, pad))),
+            jnp.asarray(save_ts), True, steps_per_chunk)
+        record.add(scalars, end - begin, group, rows, row_levels)
+        if checkpoint is not None:
+            checkpoints.save(checkpoint, key, index + 1, (state, hist), record.arrays())
+        after_chunk(state)
+    if checkpoint is not None and os.path.exists(checkpoint):
+        os.remove(checkpoint)
+    return state
+
+
+def _run_adaptive(stepper, drive, numerics, state, hist, t_end, times, record, after_chunk, steps_per_chunk,
+                  frames_per_chunk):
+    """Error-controlled steps (``jaxves.adaptive``) in compiled chunks of at most steps_per_chunk
+    attempts, each ending after the step that passes its last frame time: the steps are those of
+    ``jaxves.solve`` with the same numerics; the final state."""
+    lim = adaptive.limits(drive, numerics)
+    ctrl = adaptive.start_control(lim, hist)
+    done = 0
+    while int(state.status) == STATUS_OK and float(state.t) < t_end * (1 - 1e-12):
+        group = times[done:done + frames_per_chunk]
+        save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
+        until = float(group[-1]) if group.size else np.inf
+        state, hist, ctrl, rows, row_levels, scalars, accepted = _adaptive_chunk(
+            stepper, drive, lim, state, hist, ctrl, jnp.asarray(t_end), jnp.asarray(until), jnp.asarray(save_ts),
+            steps_per_chunk)
+        reached = int(np.sum(group <= float(state.t) * (1 + 1e-12)))
+        record.add(scalars, int(accepted), group[:reached], rows, row_levels)
+        done += reached
+        after_chunk(state)
+    return state
+
+
+@eqx.filter_jit
+def _adaptive_chunk(stepper, drive, lim, state, hist, ctrl, t_end, until, save_ts, budget):
+    """One chunk of ``_run_adaptive``: (state, hist, ctrl, rows, row_levels, per-step scalars, accepted)."""
+    save = (jnp.full(save_ts.shape + hist.now.shape, jnp.nan), jnp.full(save_ts.shape, jnp.nan), save_ts)
+    blank = {k: jnp.full((budget,), jnp.nan) for k in _step_scalars(stepper, state, jnp.asarray(0.0))}
+
+    def write(rows, index, state, level):
+        return {k: rows[k].at[index].set(v) for k, v in _step_scalars(stepper, state, level).items()}
+
+    accepted0 = ctrl.accepted
+    state, hist, ctrl, save, rows = adaptive.advance_adaptive(
+        stepper, drive, lim, state, hist, ctrl, t_end, save, lambda *args: _save_step(stepper, *args), (write, blank),
+        until=until, budget=budget)
+    return state, hist, ctrl, save[0], save[1], rows, ctrl.accepted - accepted0
 
 
 class Record:

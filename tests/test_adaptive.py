@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxves
-from jaxves import design, pulses
+from jaxves import design, inference, pulses, sweep, units
 from jaxves.integrate import STATUS_STEPS
 
 N = 16
@@ -107,9 +107,28 @@ def test_planned_steps_and_tolerances_do_not_mix():
         jaxves.solve(SHAPE, PHYSICS, PULSE, T_END, jaxves.Numerics(n=N, rtol=1e-4), n_steps=(10, 10))
 
 
-def test_entry_points_with_planned_steps_refuse_tolerances_before_compiling():
+def test_simulate_in_chunks_takes_the_steps_of_solve():
+    """simulate with rtol > 0 (chunks of at most 40 attempts and 3 frames) gives the run of solve:
+    the same number of steps, at the same times and with the same aspect ratio at the frames to
+    1e-8 (two compiled programs round the error estimates differently, and the controller carries
+    that into the step sizes: measured 1.8e-9 in the times)."""
+    numerics = jaxves.Numerics(n=N, dt=0.5, rtol=1e-5, atol=1e-5)
+    res = jaxves.simulate(SHAPE, PHYSICS, PULSE, T_END, numerics, save_every=1.0, steps_per_chunk=40,
+                          frames_per_chunk=3)
+    sol = jaxves.solve(SHAPE, PHYSICS, PULSE, T_END, numerics, jaxves.SaveAt(ts=res.frame_t, steps=True))
+    assert res.ok and res.frame_t.size == 15 and res.metadata["rtol"] == 1e-5
+    t = np.asarray(sol.steps["t"])
+    assert res.t.size - 1 == int(sol.steps_taken)
+    np.testing.assert_allclose(res.t[1:], t[np.isfinite(t)], rtol=0, atol=1e-8)
+    np.testing.assert_allclose([float(res.shape_at(i).aspect_ratio) for i in range(res.frame_t.size)],
+                               sol.ys["aspect_ratio"], rtol=0, atol=1e-8)
+
+
+def test_entry_points_with_planned_steps_refuse_tolerances_before_compiling(tmp_path):
     numerics = jaxves.Numerics(n=N, rtol=1e-4)
     with pytest.raises(ValueError, match="rtol"):
-        jaxves.simulate(None, PHYSICS, PULSE, T_END, numerics)
-    with pytest.raises(ValueError, match="rtol"):
         design.experiment(PHYSICS, PULSE, T_END, numerics)
+    with pytest.raises(ValueError, match="rtol"):
+        sweep.run_sweep(PHYSICS, lambda p: PULSE, {"beta": [1.0, 2.0]}, T_END, numerics, str(tmp_path / "s.nc"))
+    with pytest.raises(ValueError, match="rtol"):
+        inference.Setting(units.seed_typical(sigma_e=1e-4, E0=1e5), 0.9, PULSE, numerics)

@@ -112,6 +112,19 @@ def test_run_preset_with_overrides_prints_summary(preset_run, capsys, tmp_path):
     assert (tmp_path / "again.nc").is_file()
 
 
+def test_run_with_error_controlled_steps_from_a_config(tmp_path):
+    """[numerics] rtol > 0 runs `jaxves run` with error-controlled steps (no checkpoint; the data
+    file records the tolerance, the steps land on both switches)."""
+    config = write(tmp_path / "adaptive.toml", TINY_TOML.replace('scheme = "sbdf2"', 'scheme = "sbdf2"\nrtol = 1e-4\natol = 1e-4'))
+    rc = cli.main(["run", config, "--out", str(tmp_path / "out"), "--no-animation"])
+    assert rc == 0
+    result, info = io.load(tmp_path / "out" / "tiny.nc")  # the name of TINY_TOML
+    assert info["complete"] and info["numerics"]["rtol"] == 1e-4
+    t = np.asarray(result.t)
+    assert t[-1] == pytest.approx(1.0) and np.min(np.abs(t - 0.4)) < 1e-12 and np.min(np.abs(t - 0.8)) < 1e-12
+    assert not list((tmp_path / "out").glob("*.checkpoint.npz"))
+
+
 def test_plot_redraws_from_the_file(toml_run, tmp_path):
     _, out = toml_run
     before = {s: (out / f"tiny{s}").stat().st_size for s in FIGURES}
