@@ -2,7 +2,7 @@
 
 Each case changes one thing from the seed's baseline (nu 0.9, chi 0.01,
 beta 2, sigma_r 0.1, lam 1, eps_r 1, DC field, stress-free prolate start)
-and runs at n = 32, dt = 0.05 (sbdf2) for a short time. A case is fine when
+and runs at n = 32, dt = 0.05 (sbdf2) to full length, t = max(44, 4 t_m). A case is fine when
 it either runs to the end with area and volume drift inside the documented
 tolerance, or stops with a clear Result.message. The documented tolerance is
 Numerics.max_area_drift = max_volume_drift = 1e-2 (a run past it stops); the
@@ -38,32 +38,33 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 BASE = dict(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1, lam=1.0, eps_r=1.0)
 TOL, WARN = 1e-2, 1e-3
 
-# name -> (physics changes, pulse factory, t_end, note[, numerics overrides])
+# name -> (physics changes, pulse factory, note[, numerics overrides]); each runs to t = max(44, 4 t_m)
 CASES = {
-    "chi=0.001": (dict(chi=0.001), pulses.dc, 10.0, "10x softer than the seed's lower limit"),
-    "chi=1": (dict(chi=1.0), pulses.dc, 5.0, "stiff membrane, bending time 1"),
-    "beta=5": (dict(beta=5.0), pulses.dc, 5.0, ""),
-    "beta=10": (dict(beta=10.0), pulses.dc, 5.0, ""),
-    "beta=10, dt=0.0125": (dict(beta=10.0), pulses.dc, 5.0, "the message's remedy: smaller dt", dict(dt=0.0125)),
-    "beta=10, n=48": (dict(beta=10.0), pulses.dc, 5.0, "the message's other remedy: larger n", dict(n=48)),
-    "nu=0.7": (dict(nu=0.7), pulses.dc, 5.0, "strongly deflated"),
-    "nu=0.99": (dict(nu=0.99), pulses.dc, 5.0, "nearly spherical"),
-    "sigma_r=0.01": (dict(sigma_r=0.01), pulses.dc, 10.0, "t_m = 100.5"),
-    "sigma_r=100": (dict(sigma_r=100.0), pulses.dc, 5.0, "t_m = 0.51"),
-    "lam=0.1": (dict(lam=0.1), pulses.dc, 5.0, "double layer on"),
-    "lam=10": (dict(lam=10.0), pulses.dc, 5.0, "double layer on"),
-    "eps_r=2": (dict(eps_r=2.0), pulses.dc, 5.0, ""),
-    "UP(0.1)": (dict(), lambda: pulses.unipolar(0.1), 5.0, "very short pulse (two steps at dt = 0.05)"),
-    "UP(40)": (dict(), lambda: pulses.unipolar(40.0), 44.0, "very long pulse"),
-    "BP(0.1,0.1)": (dict(), lambda: pulses.bipolar(0.1, 0.1), 5.0, "very short bipolar pulse"),
+    "chi=0.001": (dict(chi=0.001), pulses.dc, "10x softer than the seed's lower limit"),
+    "chi=1": (dict(chi=1.0), pulses.dc, "stiff membrane, bending time 1"),
+    "beta=5": (dict(beta=5.0), pulses.dc, ""),
+    "beta=10": (dict(beta=10.0), pulses.dc, ""),
+    "beta=10, dt=0.0125": (dict(beta=10.0), pulses.dc, "the message's remedy: smaller dt", dict(dt=0.0125)),
+    "beta=10, n=48": (dict(beta=10.0), pulses.dc, "the message's other remedy: larger n", dict(n=48)),
+    "nu=0.7": (dict(nu=0.7), pulses.dc, "strongly deflated"),
+    "nu=0.99": (dict(nu=0.99), pulses.dc, "nearly spherical"),
+    "sigma_r=0.01": (dict(sigma_r=0.01), pulses.dc, "t_m = 100.5"),
+    "sigma_r=100": (dict(sigma_r=100.0), pulses.dc, "t_m = 0.51"),
+    "lam=0.1": (dict(lam=0.1), pulses.dc, "double layer on"),
+    "lam=10": (dict(lam=10.0), pulses.dc, "double layer on"),
+    "eps_r=2": (dict(eps_r=2.0), pulses.dc, ""),
+    "UP(0.1)": (dict(), lambda: pulses.unipolar(0.1), "very short pulse (two steps at dt = 0.05)"),
+    "UP(40)": (dict(), lambda: pulses.unipolar(40.0), "very long pulse"),
+    "BP(0.1,0.1)": (dict(), lambda: pulses.bipolar(0.1, 0.1), "very short bipolar pulse"),
 }
 
 
 def run(name, n, dt, scheme):
-    changes, pulse_fn, t_end, note, *over = CASES[name]
+    changes, pulse_fn, note, *over = CASES[name]
     n, dt = (over[0].get("n", n), over[0].get("dt", dt)) if over else (n, dt)
     params = {**BASE, **changes}
     physics = jaxves.Physics(**{k: jnp.asarray(v, dtype=jnp.float64) for k, v in params.items()})
+    t_end = max(44.0, 4.0 * float(physics.t_m))  # full length: the relaxation after the pulse included
     c0, w0 = time.process_time(), time.perf_counter()
     row = dict(case=name, note=note, t_end=t_end, physics=params, n=n, dt=dt, scheme=scheme)
     try:

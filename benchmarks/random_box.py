@@ -58,12 +58,13 @@ def build(member):
     return physics, pulse, max(44.0, 4.0 * t_m)
 
 
-def run(member, n, dt):
+def run(member, n, dt, rtol=0.0):
     physics, pulse, t_end = build(member)
     t0 = time.process_time()
+    numerics = jaxves.Numerics(n=n, dt=dt, rtol=rtol, atol=rtol or 1e-6)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        res = jaxves.simulate(None, physics, pulse, t_end, jaxves.Numerics(n=n, dt=dt), save_every=t_end / 20, throw=False)
+        res = jaxves.simulate(None, physics, pulse, t_end, numerics, save_every=t_end / 20, throw=False)
     return dict(status=int(res.status), message=res.message, t_reached=float(res.t[-1]), t_end=t_end,
                 final_ar=float(res.aspect_ratio[-1]), sequence=res.sequence, cpu=time.process_time() - t0)
 
@@ -72,12 +73,19 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--members", type=int, default=50)
     ap.add_argument("--seed", type=int, default=2026)
-    ap.add_argument("--out", default=os.path.join(HERE, "results", "random_box"))
+    ap.add_argument("--rtol", type=float, default=0.0,
+                    help="error-controlled steps at n = 24 with this rtol = atol and largest step 0.5 "
+                         "instead of dt = 0.05 (the finer rerun stays n = 32, dt = 0.025)")
+    ap.add_argument("--out", default=None, help="output stem (default results/random_box, or "
+                                                 "results/random_box_adaptive with --rtol)")
     args = ap.parse_args(argv)
+    if args.out is None:
+        args.out = os.path.join(HERE, "results", "random_box_adaptive" if args.rtol else "random_box")
+    coarse = (24, 0.5, args.rtol) if args.rtol else (24, 0.05)
     rows = []
     for k in range(args.members):
         member = sample(args.seed + k)
-        row = dict(member, seed=args.seed + k, coarse=run(member, 24, 0.05))
+        row = dict(member, seed=args.seed + k, coarse=run(member, *coarse))
         if row["coarse"]["status"] == 0:
             row["fine"] = run(member, 32, 0.025)
         rows.append(row)
@@ -93,8 +101,9 @@ def main(argv=None):
     lines = [f"# Random members of the parameter box ({stamp})", "",
              f"Command: `{command.strip()}` on {platform.node()} ({os.cpu_count()} cores). Box: chi, beta, sigma_r, "
              "lam, eps_r log-uniform in [1e-3, 1], [0.3, 10], [0.01, 100], [0.1, 10], [0.5, 2]; nu uniform in "
-             "[0.7, 0.99]; DC/UP/BP/two-step with widths 0.1-3 t_m; t_end = max(44, 4 t_m); n = 24, dt = 0.05, "
-             "completed members rerun at n = 32, dt = 0.025 ('agree': final AR within 1e-2 and the same sequence).", "",
+             "[0.7, 0.99]; DC/UP/BP/two-step with widths 0.1-3 t_m; t_end = max(44, 4 t_m); n = 24, "
+             + (f"error-controlled steps rtol = atol = {args.rtol:g} (largest step 0.5), " if args.rtol else "dt = 0.05, ")
+             + "completed members rerun at n = 32, dt = 0.025 ('agree': final AR within 1e-2 and the same sequence).", "",
              f"Completed {len(done)} of {len(rows)}; fine rerun completed {len(checked)}, agreeing {len(agree)}; "
              f"CPU {sum(r['coarse']['cpu'] for r in rows):.0f} s coarse, "
              f"{sum(r['fine']['cpu'] for r in done):.0f} s fine.", "",

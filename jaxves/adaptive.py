@@ -19,7 +19,8 @@ and a waveform's time_scale / STEPS_PER_SCALE; the growth bound 2 keeps variable
 zero-stable (ratio < 1 + sqrt(2)). Steps land on every pulse switch (the step before one is halved
 rather than leave a sliver) and on t_end. A step that fails (non-finite values, axis crossing,
 drift past the guard) is retried 5x shorter; below MIN_STEP * numerics.dt it is taken and the run
-stops with its status; after numerics.max_steps attempts the run stops with STATUS_STEPS.
+stops with STATUS_COLLAPSE (or STATUS_RESOLUTION where the shape has sharpened to the node spacing);
+after numerics.max_steps attempts the run stops with STATUS_STEPS.
 
 Not used: the change of area and volume in a step, which the exact flow conserves (Quaife & Biros
 2016, J. Comput. Phys. 306, use these drifts as error estimators). Tried as a second estimator, it
@@ -37,7 +38,7 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 
-from .integrate import STATUS_OK, STATUS_STEPS, State, relabelled_history
+from .integrate import STATUS_COLLAPSE, STATUS_OK, STATUS_RESOLUTION, STATUS_STEPS, State, relabelled_history
 from .pulses import Pulse
 
 #: the error ratio of BDF2 and of the quadratic predictor, (2/9) / (1 + 2/9) (module docstring)
@@ -190,6 +191,8 @@ def advance_adaptive(stepper, drive, lim: Limits, state: State, hist, ctrl: Cont
         out_taken = eqx.tree_at(lambda o: (o.advanced, o.relabelled), out,
                                 (out.advanced & accept, out.relabelled & accept))
         kept = jax.tree_util.tree_map(lambda x, y: jnp.where(accept, x, y), new_state, state)
+        collapsed = too_small & failed & (new_state.status != STATUS_RESOLUTION)
+        kept = eqx.tree_at(lambda s: s.status, kept, jnp.where(collapsed, STATUS_COLLAPSE, kept.status).astype(jnp.int32))
         older = jax.lax.cond(out_taken.relabelled, lambda f: relabelled_history(stepper, f, out.angles), lambda f: f,
                              hist.prev)
         save, new_hist = save_step(save, hist, state, kept, out_taken, level, ctrl.restart)

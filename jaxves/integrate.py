@@ -57,6 +57,12 @@ STATUS_AREA = 2
 STATUS_VOLUME = 3
 STATUS_CROSSING = 4
 STATUS_STEPS = 5
+STATUS_RESOLUTION = 6
+STATUS_COLLAPSE = 7
+#: curvature x node spacing above which a drift stop is a spatial one (STATUS_RESOLUTION): measured at the
+#: stops of runs that finer steps rescue 0.35-0.66, of runs that they do not 0.93-1.82 (benchmarks/results/
+#: stops.md, from the cases of random_box.md, pole_collapse.md and reversal_steps.md; tests/test_stops.py)
+RESOLUTION_LIMIT = 0.8
 STATUS_MESSAGES = {
     STATUS_OK: "ok",
     STATUS_NAN: "non-finite values (numerical blow-up): reduce dt or increase n",
@@ -65,6 +71,15 @@ STATUS_MESSAGES = {
     STATUS_VOLUME: ("volume drift above numerics.max_volume_drift: reduce dt (the usual cause: a time-step error "
                     "in fast dynamics, strong fields or the first time unit after a switch), or increase n"),
     STATUS_CROSSING: "the generating curve crossed the symmetry axis (self-intersection): increase n or reduce dt",
+    STATUS_RESOLUTION: ("area or volume drift above the guard where the shape has sharpened to a curvature radius "
+                        "of about one node spacing (curvature x spacing > integrate.RESOLUTION_LIMIT): a spatial "
+                        "limit (a tip, or the rim of a polar dimple, sharpening), which a shorter dt does not lift: "
+                        "increase n; where a finer run stops at about the same time, the model's shape itself "
+                        "becomes singular there and no resolution passes it"),
+    STATUS_COLLAPSE: ("the error-controlled step fell below adaptive.MIN_STEP x numerics.dt and still fails: the "
+                      "dynamics become singular here, which no shorter step passes; where a larger n stops at the "
+                      "same time the model itself breaks down there (benchmarks/results/stops.md: the pole collapse), "
+                      "else increase n"),
     STATUS_STEPS: ("the error-controlled steps used numerics.max_steps attempts before t_end: raise max_steps, "
                    "or loosen numerics.rtol / atol"),
 }
@@ -320,14 +335,25 @@ class Stepper(eqx.Module):
         return new, old, angles, uneven
 
     def _status(self, state, new_shape, fields):
-        """STATUS_* of the new state (NaN, area or volume drift, nodes crossing the axis)."""
+        """STATUS_* of the new state (NaN, area or volume drift, nodes crossing the axis); a drift where
+        the curvature radius has fallen to about the node spacing is STATUS_RESOLUTION."""
         numerics = self.numerics
         a_new, v_new = area(new_shape), volume(new_shape)
-        return jnp.where(
+        status = jnp.where(
             ~jnp.all(jnp.isfinite(fields[:3])), STATUS_NAN,
             jnp.where(jnp.abs(a_new / state.area0 - 1.0) > numerics.max_area_drift, STATUS_AREA,
                       jnp.where(jnp.abs(v_new / state.volume0 - 1.0) > numerics.max_volume_drift, STATUS_VOLUME,
                                 jnp.where(jnp.any(new_shape.r[1:-1] <= 0.0), STATUS_CROSSING, STATUS_OK))))
+        drifted = (status == STATUS_AREA) | (status == STATUS_VOLUME)
+        return jnp.where(drifted & (resolution(Shape(state.r, state.z)) > RESOLUTION_LIMIT), STATUS_RESOLUTION, status)
+
+
+def resolution(shape: Shape):
+    """max over the nodes of max(|k1|, |k2|) ds, ds = |dX/dalpha| pi / n the node spacing: about 1 where
+    the curvature radius is one node spacing."""
+    geo = geometry(shape)
+    spacing = geo.speed * jnp.pi / (shape.r.shape[-1] - 1)
+    return jnp.max(jnp.maximum(jnp.abs(geo.k1), jnp.abs(geo.k2)) * spacing)
 
 
 #: the state rows of the step's fields (r, z, phi_m, tension, ln N/N0) and their parity under the
