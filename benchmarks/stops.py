@@ -9,6 +9,8 @@ works.
    singular event of the model (it converges).
 3. The pole collapse of BP(3 t_m, 3 t_m) at beta = 4 (``pole_collapse.py``) with error-controlled steps
    (rtol = 1e-7) at n = 48, 64, 96.
+4. The strongly deflated vesicle of ``extremes.py`` (nu = 0.7, DC, beta = 2) at n = 32 and 48, dt = 0.05 and
+   0.0125, and with rtol = 1e-6.
 
     python benchmarks/stops.py      # -> benchmarks/results/stops.{md,json}
 """
@@ -69,6 +71,12 @@ def main():
         rows.append(stop_row("pole collapse BP(3 t_m, 3 t_m), beta 4", jaxves.stress_free_shape(0.9, "prolate", n=32),
                              physics, pulses.bipolar(w, w), 32.5,
                              jaxves.Numerics(n=n, dt=0.5, rtol=1e-7, atol=1e-7, max_steps=200_000)))
+        print(rows[-1], flush=True)
+    physics = jaxves.Physics(nu=0.7, chi=0.01, beta=2.0, sigma_r=0.1)
+    for numerics in (jaxves.Numerics(n=32, dt=0.05), jaxves.Numerics(n=32, dt=0.0125), jaxves.Numerics(n=48, dt=0.05),
+                     jaxves.Numerics(n=32, dt=0.5, rtol=1e-6, atol=1e-6)):
+        rows.append(stop_row("deflated nu 0.7, DC, beta 2", jaxves.stress_free_shape(0.7, "prolate", n=32), physics,
+                             pulses.dc(), 44.0, numerics))
         print(rows[-1], flush=True)
     write(rows)
 
