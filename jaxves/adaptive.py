@@ -18,7 +18,7 @@ Hairer & Wanner, *Solving ODEs II*, IV.2), without growth after a rejection, at 
 and a waveform's time_scale / STEPS_PER_SCALE; the growth bound 2 keeps variable-step BDF2
 zero-stable (ratio < 1 + sqrt(2)). Steps land on every pulse switch (the step before one is halved
 rather than leave a sliver) and on t_end. A step that fails (non-finite values, axis crossing,
-drift past the guard) is retried 5x shorter; below MIN_STEP * numerics.dt it is taken and the run
+drift past the guard) is retried 5x shorter; below MIN_STEP times the largest step it is taken and the run
 stops with STATUS_COLLAPSE (or STATUS_RESOLUTION where the shape has sharpened to the node spacing);
 after numerics.max_steps attempts the run stops with STATUS_STEPS.
 

@@ -157,9 +157,9 @@ class Numerics(eqx.Module):
     field_tolerance: the aspect-ratio error the 'auto' field model accepts from the
         averaged model.
     rtol, atol: error-controlled steps where rtol > 0 (``jaxves.adaptive``): each step's local
-        error estimate is kept below atol + rtol |x| (shape, TMP; area and volume drift per
-        step below atol + rtol); dt is then the largest step and switch_start * dt the first
-        step of every pulse segment. rtol = 0 (default): the planned fixed steps above.
+        error estimate is kept below atol + rtol |x| (shape and TMP, RMS over the nodes); dt is
+        then the largest step and min(switch_start * dt, sqrt(atol + rtol)) the first step of
+        every pulse segment. rtol = 0 (default): the planned fixed steps above.
     max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
     """
 

@@ -25,7 +25,7 @@ from .geometry import Shape, reduced_volume
 from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
 from .progress import ProgressBar
 from .shapes import initial_shape
-from .solver import _save_step, _step_scalars, advance, field_drive, plan_steps, prepare, start_fields, step_ramp
+from .solver import advance, advance_adaptive, field_drive, plan_steps, prepare, start_fields, step_ramp
 
 __all__ = ["simulate", "SimulationError", "frame_times"]
 
@@ -222,18 +222,10 @@ def _run_adaptive(stepper, drive, numerics, state, hist, t_end, times, record, a
 @eqx.filter_jit
 def _adaptive_chunk(stepper, drive, lim, state, hist, ctrl, t_end, until, save_ts, budget):
     """One chunk of ``_run_adaptive``: (state, hist, ctrl, rows, row_levels, per-step scalars, accepted)."""
-    save = (jnp.full(save_ts.shape + hist.now.shape, jnp.nan), jnp.full(save_ts.shape, jnp.nan), save_ts)
-    blank = {k: jnp.full((budget,), jnp.nan) for k in _step_scalars(stepper, state, jnp.asarray(0.0))}
-
-    def write(rows, index, state, level):
-        return {k: rows[k].at[index].set(v) for k, v in _step_scalars(stepper, state, level).items()}
-
     accepted0 = ctrl.accepted
-    state, hist, ctrl, save, rows = adaptive.advance_adaptive(
-        stepper, drive, lim, state, hist, ctrl, t_end, save, lambda *args: _save_step(stepper, *args), (write, blank),
-        until=until, budget=budget)
-    return state, hist, ctrl, save[0], save[1], rows, ctrl.accepted - accepted0
-
+    state, hist, ctrl, rows, row_levels, scalars = advance_adaptive(
+        stepper, drive, lim, state, hist, ctrl, t_end, save_ts, budget, until=until, budget=budget)
+    return state, hist, ctrl, rows, row_levels, scalars, ctrl.accepted - accepted0
 
 class Record:
     """The host-side record of a simulate run: per-step scalars and frames, chunk by chunk."""

@@ -76,7 +76,7 @@ STATUS_MESSAGES = {
                         "limit (a tip, or the rim of a polar dimple, sharpening), which a shorter dt does not lift: "
                         "increase n; where a finer run stops at about the same time, the model's shape itself "
                         "becomes singular there and no resolution passes it"),
-    STATUS_COLLAPSE: ("the error-controlled step fell below adaptive.MIN_STEP x numerics.dt and still fails: the "
+    STATUS_COLLAPSE: ("the error-controlled step fell below adaptive.MIN_STEP x the largest step and still fails: the "
                       "dynamics become singular here, which no shorter step passes; where a larger n stops at the "
                       "same time the model itself breaks down there (benchmarks/results/stops.md: the pole collapse), "
                       "else increase n"),
@@ -345,7 +345,10 @@ class Stepper(eqx.Module):
                       jnp.where(jnp.abs(v_new / state.volume0 - 1.0) > numerics.max_volume_drift, STATUS_VOLUME,
                                 jnp.where(jnp.any(new_shape.r[1:-1] <= 0.0), STATUS_CROSSING, STATUS_OK))))
         drifted = (status == STATUS_AREA) | (status == STATUS_VOLUME)
-        return jnp.where(drifted & (resolution(Shape(state.r, state.z)) > RESOLUTION_LIMIT), STATUS_RESOLUTION, status)
+        # the curvature only where a drift stops the run (skipped outside vmap on every other step)
+        spatial = jax.lax.cond(drifted, lambda s: resolution(s) > RESOLUTION_LIMIT, lambda s: jnp.asarray(False),
+                               Shape(state.r, state.z))
+        return jnp.where(spatial, STATUS_RESOLUTION, status)
 
 
 def resolution(shape: Shape):

@@ -387,22 +387,31 @@ def _solve_adaptive(stepper, drive, lim, shape, t_end, ts, frame_ts, record_step
     """``_solve`` with error-controlled steps (``jaxves.adaptive``)."""
     level0 = adaptive.step_level(drive, jnp.asarray(0.0), jnp.asarray(0.0))
     state, hist, fields0 = start_fields(stepper, shape, level0)
-    save_ts = jnp.concatenate([ts, frame_ts])
-    save = (jnp.full(save_ts.shape + fields0.shape, jnp.nan), jnp.full(save_ts.shape, jnp.nan), save_ts)
-    record = None
-    if record_steps:
-        blank = _step_scalars(stepper, state, level0)
-        rows = {k: jnp.full((lim.max_steps,), jnp.nan) for k in blank}
+    state, hist, ctrl, rows, row_levels, steps = advance_adaptive(
+        stepper, drive, lim, state, hist, adaptive.start_control(lim, hist), t_end, jnp.concatenate([ts, frame_ts]),
+        lim.max_steps if record_steps else 0)
+    return _solution(stepper, state, fields0, level0, ts, frame_ts, rows, row_levels, steps, ctrl.accepted,
+                     ctrl.rejected)
+
+
+def advance_adaptive(stepper, drive, lim, state: State, hist: History, ctrl, t_stop, save_ts, record: int,
+                     until=jnp.inf, budget=None):
+    """Error-controlled steps (``adaptive.advance_adaptive``) from (state, hist, ctrl) with dense output at
+    save_ts and, where record > 0, the per-step scalars of the first ``record`` accepted steps (nan after).
+    Returns (state, hist, ctrl, rows (M, len(outputs.NODES), n+1), row_levels (M,), scalars or None)."""
+    save = (jnp.full(save_ts.shape + hist.now.shape, jnp.nan), jnp.full(save_ts.shape, jnp.nan), save_ts)
+    recorder = None
+    if record:
+        blank = {k: jnp.full((record,), jnp.nan) for k in _step_scalars(stepper, state, jnp.asarray(0.0))}
 
         def write(rows, index, state, level):
             return {k: rows[k].at[index].set(v) for k, v in _step_scalars(stepper, state, level).items()}
 
-        record = (write, rows)
+        recorder = (write, blank)
     state, hist, ctrl, save, steps = adaptive.advance_adaptive(
-        stepper, drive, lim, state, hist, adaptive.start_control(lim, hist), t_end, save,
-        lambda *args: _save_step(stepper, *args), record)
-    return _solution(stepper, state, fields0, level0, ts, frame_ts, save[0], save[1], steps, ctrl.accepted,
-                     ctrl.rejected)
+        stepper, drive, lim, state, hist, ctrl, t_stop, save, lambda *args: _save_step(stepper, *args), recorder,
+        until=until, budget=budget)
+    return state, hist, ctrl, save[0], save[1], steps
 
 
 def _solution(stepper, state, fields0, level0, ts, frame_ts, rows, row_levels, steps, taken, rejected):
