@@ -2,11 +2,15 @@
 
 K(m) = int_0^{pi/2} (1 - m sin^2 t)^{-1/2} dt,  E(m) = int_0^{pi/2} (1 - m sin^2 t)^{1/2} dt.
 
-The primary entry point takes the complementary parameter m1 = 1 - m, which
+The entry points take the complementary parameter m1 = 1 - m, which
 callers should form directly (e.g. m1 = P/Q for ring kernels) to avoid
-cancellation as m -> 1.  Everything is an unrolled arithmetic-geometric mean
-(fixed number of steps, no while_loop), so jax.grad / jit / vmap work and the
-result is elementwise on arrays.
+cancellation as m -> 1.  The reference evaluation is an unrolled
+arithmetic-geometric mean (fixed number of steps, no while_loop), so jax.grad /
+jit / vmap work and the result is elementwise on arrays.  The ring kernels use
+``log_split``: K and E split as Kr + Kl (-ln m1), Er + El (-ln m1) on
+0 <= m1 <= 1/2, each part a Chebyshev series fitted once (at import, in numpy)
+to the AGM: about 90 multiply-adds and one log instead of two AGMs (28 square
+roots and 28 divisions).
 
 Sources: AGM for K and E, Abramowitz & Stegun (1964) 17.6.1-17.6.4; Legendre's
 relation E K' + E' K - K K' = pi/2 (A&S 17.3.13); logarithmic expansion near
@@ -15,6 +19,9 @@ m = 1, Byrd & Friedman (1971) 900.07 / A&S 17.3.26, 17.3.36.
 import math
 
 import jax.numpy as jnp
+import numpy as np
+
+from . import chebyshev
 
 __all__ = [
     "ellipke_from_m1",
@@ -23,6 +30,7 @@ __all__ = [
     "log_parts",
     "regular_parts",
     "ellip_core",
+    "log_split",
 ]
 
 # AGM with b0 = sqrt(m1) converges to |a - b| <= eps a in 12 steps for
@@ -35,21 +43,21 @@ _M1_SERIES = 1e-2
 _SERIES_TERMS = 10
 
 
-def _agm(b0sq, c0sq):
-    """AGM with a0 = 1, b0 = sqrt(b0sq), c0^2 = c0sq (= 1 - b0sq).
+def _agm(b0sq, c0sq, xp=jnp):
+    """AGM with a0 = 1, b0 = sqrt(b0sq), c0^2 = c0sq (= 1 - b0sq), in array module xp.
 
     Returns (K, S) with K = pi / (2 a_inf) and S = sum_{n>=0} 2^{n-1} c_n^2,
     so that E = K (1 - S)  (A&S 17.6.3-17.6.4).  c_{n+1} = c_n^2 / (4 a_{n+1})
     is used instead of (a_n - b_n)/2 (no cancellation, no sqrt of c0sq).
     """
-    a = jnp.ones_like(b0sq)
-    b = jnp.sqrt(b0sq)
+    a = xp.ones_like(b0sq)
+    b = xp.sqrt(b0sq)
     csq = c0sq
     s = 0.5 * csq
     w = 0.5
     for _ in range(_AGM_STEPS):
         a_new = 0.5 * (a + b)
-        b = jnp.sqrt(a * b)
+        b = xp.sqrt(a * b)
         csq = (csq * csq) / (16.0 * a_new * a_new)
         a = a_new
         w = 2.0 * w
@@ -173,3 +181,40 @@ def regular_parts(m1):
     kr_s = _horner(_CK, m1s)
     er_s = _horner(_CE, m1s)
     return jnp.where(small, kr_s, kr_d), jnp.where(small, er_s, er_d)
+
+
+#: Chebyshev degree of the log_split fits (max relative error of K and E 4e-16 / 1e-15, test_elliptic)
+_SPLIT_DEGREE = 22
+#: upper end of log_split's range in m1 (the ring kernels' closed-form range, kernels.M1_SPLIT)
+SPLIT_MAX = 0.5
+
+
+def _split_parts(m1):
+    """Kr, Kl, Er and El / m1 at 0 < m1 <= 1/2 from the numpy AGM.
+
+    K(m) at m = 1 - m1, Kl = K(m1)/pi, El = K(m1) S(m1)/pi = (K(m1) - E(m1))/pi and
+    E(m) = K(m) S(m1) + pi / (2 K(m1)) (Legendre's relation, A&S 17.3.13).
+    El = m1/4 + O(m1^2): El / m1 keeps its relative accuracy as m1 -> 0.
+    """
+    k, _ = _agm(m1, 1.0 - m1, xp=np)
+    k_c, s_c = _agm(1.0 - m1, m1, xp=np)
+    e = k * s_c + 0.5 * math.pi / k_c
+    kl, el = k_c / math.pi, k_c * s_c / math.pi
+    log = -np.log(m1)
+    return k - kl * log, kl, e - el * log, el / m1
+
+
+_SPLIT = chebyshev.fit(_split_parts, 0.0, SPLIT_MAX, _SPLIT_DEGREE)
+
+
+def log_split(m1):
+    """(Kr, Kl, Er, El) with K(m) = Kr + Kl (-ln m1) and E(m) = Er + El (-ln m1), 0 <= m1 <= 1/2.
+
+    The four parts are analytic in m1 (Byrd & Friedman 900.07, see log_parts and
+    regular_parts; their singularity nearest the interval is the log at m1 = 1, so the
+    Chebyshev terms fall as 5.8^-k): Chebyshev series of degree 22 fitted at import to
+    the AGM. No log is taken here: the caller forms -ln m1 (m1 > 0) once.
+    """
+    m1 = jnp.asarray(m1)
+    kr, kl, er, el_over_m1 = (chebyshev.evaluate(c, m1, 0.0, SPLIT_MAX) for c in _SPLIT)
+    return kr, kl, er, m1 * el_over_m1

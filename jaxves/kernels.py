@@ -15,8 +15,10 @@ u = 2 cos^2 theta and rho^2 = Q (1 - m sin^2 theta), so for m > 1/2
 U(n, p) = 4 Q^{-p/2} (2/m)^n sum_k C(n,k) (-m1)^{n-k} L_{k-p/2}, where
 L_q = int_0^{pi/2} (1 - m sin^2)^q dtheta obeys
 2(q+1) L_{q+1} = (1+2q)(1+m1) L_q - 2q m1 L_{q-1}, L_{-1/2} = K, L_{1/2} = E.
-For m <= 1/2 the periodic trapezoidal rule in phi is used (spectrally
-accurate: nearest singularity at Im phi = acosh(2/m - 1) >= 1.76).
+For m <= 1/2, U(n, p) = 4 2^n Q^{-p/2} J_{n,p}(m) with
+J_{n,p}(m) = int_0^{pi/2} cos^{2n} theta (1 - m sin^2 theta)^{-p/2} dtheta, analytic
+for m < 1: a Chebyshev series in m on [0, 1/2] (degree 22; its terms fall as
+5.8^-k), fitted once to the periodic trapezoidal rule with FIT_POINTS points.
 
 Each kernel returns (value, logc): logc is the coefficient of (-ln m1) in
 value (from K = Kr + Kl(-ln m1), E = Er + El(-ln m1)) times a C-infinity
@@ -29,12 +31,14 @@ Source: C. Pozrikidis, Boundary Integral and Singularity Methods for
 Linearized Viscous Flow (CUP 1992), ch. 2 (ring kernels); elliptic integrals
 in jaxves.elliptic.
 """
+import functools
 import math
 
 import jax.numpy as jnp
 import numpy as np
 
-from jaxves.elliptic import ellip_core
+from jaxves import chebyshev
+from jaxves.elliptic import SPLIT_MAX, log_split
 
 __all__ = [
     "single_layer_set",
@@ -44,24 +48,29 @@ __all__ = [
     "stokes_double",
     "log_window",
     "M1_SPLIT",
-    "N_TRAP",
+    "FAR_DEGREE",
 ]
 
 #: closed form (elliptic integrals) for m1 < M1_SPLIT, i.e. m > 1 - M1_SPLIT
-M1_SPLIT = 0.5
-#: trapezoid points on [0, 2 pi) for m <= 1/2 (error ~1e-16 at m = 1/2; 24 give 7e-16)
-N_TRAP = 28
+M1_SPLIT = SPLIT_MAX
+#: Chebyshev degree of the far-pair integrals J_{n,p}(m), 0 <= m <= 1/2 (measured relative error 1.5e-15)
+FAR_DEGREE = 22
+#: midpoints on [0, pi/2] of the numpy trapezoid rule the far-pair series are fitted to
+#: (spectral: error ~ exp(-4 FIT_POINTS acosh(2/m - 1)), round-off at m = 1/2 for 40)
+FIT_POINTS = 200
 _W_LO, _W_HI = 0.2, 0.5  # log window: 1 below _W_LO, 0 above _W_HI
 
-# half-period trapezoid nodes (the integrand is even in phi)
-_PHI = 2.0 * np.pi * np.arange(N_TRAP // 2 + 1) / N_TRAP
-_U_NODES = 1.0 - np.cos(_PHI)
-_U_NODES[0] = 0.0
-_W_NODES = np.full(N_TRAP // 2 + 1, 4.0 * np.pi / N_TRAP)
-_W_NODES[0] *= 0.5
-_W_NODES[-1] *= 0.5
-# (nodes, n) matrix of w_k u_k^n for n = 0..3
-_TRAP_MAT = np.stack([_W_NODES * _U_NODES**n for n in range(4)], axis=-1)
+
+def far_integral_numpy(n: int, p: int, m):
+    """J_{n,p}(m) = int_0^{pi/2} cos^{2n} t (1 - m sin^2 t)^{-p/2} dt by the midpoint rule (numpy, m < 1)."""
+    theta = (np.arange(FIT_POINTS) + 0.5) * (0.5 * np.pi / FIT_POINTS)
+    integrand = np.cos(theta) ** (2 * n) * (1.0 - np.asarray(m)[..., None] * np.sin(theta) ** 2) ** (-0.5 * p)
+    return 0.5 * np.pi * np.mean(integrand, axis=-1)
+
+
+@functools.lru_cache(maxsize=None)
+def _far_coefficients(n: int, p: int):
+    return chebyshev.fit(lambda m: (far_integral_numpy(n, p, m),), 0.0, 1.0 - M1_SPLIT, FAR_DEGREE)[0]
 
 
 def _bump(x):
@@ -119,7 +128,9 @@ def _u_closed(g, needed, cf):
     Q = g["Q"]
     m1c = jnp.where(cf, g["P"] / Q, 0.25)
     mc = jnp.where(cf, 2.0 * g["b"] / Q, 0.75)
-    k, e, kl, el = ellip_core(m1c, m1_max=M1_SPLIT)
+    kr, kl, er, el = log_split(m1c)
+    log = -jnp.log(m1c)
+    k, e = kr + kl * log, er + el * log
     jmin = min(-p for p in needed)
     jmax = max(2 * n - p for p, n in needed.items())
     # values and log coefficients obey the same linear recurrence (its
@@ -142,20 +153,15 @@ def _u_closed(g, needed, cf):
     return out
 
 
-def _u_trap(g, needed, cf):
-    """Trapezoid-rule U(n, p) (N_TRAP points), valid where not cf."""
-    Pt = jnp.where(cf, 1.0, g["P"])
-    bt = jnp.where(cf, 0.0, g["b"])
-    rinv = 1.0 / jnp.sqrt(Pt[..., None] + bt[..., None] * _U_NODES)
-    rinv2 = rinv * rinv
-    rpow = {1: rinv}
-    for p in range(3, max(needed) + 1, 2):
-        rpow[p] = rpow[p - 2] * rinv2
+def _u_far(g, needed, cf):
+    """U(n, p) = 4 2^n Q^{-p/2} J_{n,p}(m) from the Chebyshev series, valid where not cf (m <= 1/2)."""
+    m = jnp.where(cf, 0.25, 2.0 * g["b"] / g["Q"])
+    qis = 1.0 / jnp.sqrt(g["Q"])
     out = {}
     for p, nmax in needed.items():
-        tr = rpow[p] @ _TRAP_MAT[:, : nmax + 1]  # (..., nmax+1)
+        fac = 4.0 * qis**p
         for n in range(nmax + 1):
-            out[(n, p)] = tr[..., n]
+            out[(n, p)] = fac * (2.0**n) * chebyshev.evaluate(_far_coefficients(n, p), m, 0.0, 1.0 - M1_SPLIT)
     return out
 
 
@@ -167,10 +173,10 @@ def _u_integrals(g, needed):
     m1 = g["P"] / g["Q"]
     cf = m1 < M1_SPLIT
     closed = _u_closed(g, needed, cf)
-    trap = _u_trap(g, needed, cf)
+    far = _u_far(g, needed, cf)
     win = log_window(m1)
     return {
-        key: (jnp.where(cf, cv, trap[key]), win * cl)
+        key: (jnp.where(cf, cv, far[key]), win * cl)
         for key, (cv, cl) in closed.items()
     }
 

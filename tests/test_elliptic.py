@@ -54,6 +54,8 @@ DKE = _padded(lambda x: tuple(_stack_grad(el.ellipke_from_m1)(x).T))
 DKE_M = _padded(lambda m: tuple(_stack_grad(lambda y: (el.ellipk(y), el.ellipe(y)))(m).T))
 DREG = _padded(lambda x: tuple(_stack_grad(el.regular_parts)(x).T))
 DCORE = _padded(lambda x: tuple(_stack_grad(lambda y: el.ellip_core(y, 0.5))(x).T))
+SPLIT = _padded(el.log_split)
+DSPLIT = _padded(lambda x: tuple(_stack_grad(el.log_split)(x).T))
 
 
 def _m1_grid():
@@ -187,3 +189,52 @@ def test_core_consistency(m1max):
     if m1max == 0.5:
         # gradients finite everywhere including m = 0 (m1 = 1)
         assert all(np.all(np.isfinite(g)) for g in DCORE(m1))
+
+
+def _bf_log_parts(m1, terms=120):
+    """Kl = (1/2) sum a_j^2 m1^j, El = (1/2) sum a_{j-1} a_j m1^j (B&F 900.07; positive terms, to 1e-17 at m1 = 1/2)."""
+    a = [1.0]
+    for j in range(1, terms):
+        a.append(a[-1] * (2 * j - 1) / (2 * j))
+    kl = 0.5 * sum(a[j] ** 2 * m1**j for j in range(terms))
+    elog = 0.5 * sum(a[j - 1] * a[j] * m1**j for j in range(1, terms))
+    return kl, elog
+
+
+def test_log_split_against_scipy():
+    """K = Kr + Kl (-ln m1), E = Er + El (-ln m1) from the Chebyshev fits, 0 < m1 <= 1/2.
+
+    Tolerances: the fits reproduce K to 1e-15 and E to 2e-15 (measured 4e-16 and 1e-15:
+    the fitted AGM values carry ~5e-16); the log parts to 2e-15 against their B&F series.
+    """
+    m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -0.5), np.linspace(0.0, el.SPLIT_MAX, 401)[1:]])
+    kr, kl, er, elog = SPLIT(m1)
+    lg = -np.log(m1)
+    kref, eref = _ref_ke(m1)
+    assert np.max(np.abs((kr + kl * lg) / kref - 1)) <= 1e-15
+    assert np.max(np.abs((er + elog * lg) / eref - 1)) <= 2e-15
+    klref, elref = _bf_log_parts(m1)
+    assert np.max(np.abs(kl / klref - 1)) <= 2e-15
+    assert np.max(np.abs(elog / elref - 1)) <= 2e-15
+    # the regular parts at m1 -> 0: Kr -> ln 4, Er -> 1 (B&F 900.07)
+    kr0, _, er0, el0 = SPLIT([0.0])
+    assert abs(kr0[0] - math.log(4.0)) <= 1e-15 and abs(er0[0] - 1.0) <= 1e-15 and el0[0] == 0.0
+
+
+def test_log_split_gradients():
+    """d/dm1 of K and E from the split against dK/dm = (E - m1 K)/(2 m m1), dE/dm = (E - K)/(2 m).
+
+    2e-12 of K: differentiating a degree-22 Chebyshev fit multiplies its ~1e-15 error by up
+    to 22^2 = 484 at the ends of the interval (Markov's inequality); measured 5e-13.
+    """
+    m1 = np.concatenate([10.0 ** -np.arange(300.0, 2.0, -3.0), np.linspace(0.01, el.SPLIT_MAX, 50)])
+    dkr, dkl, der, delog = DSPLIT(m1)
+    kr, kl, er, elog = SPLIT(m1)
+    lg = -np.log(m1)
+    dk = dkr + dkl * lg - kl / m1
+    de = der + delog * lg - elog / m1
+    kref, eref = _ref_ke(m1)
+    m = 1.0 - m1
+    # relative to the terms of the reference formulas (they cancel as m1 -> 0)
+    assert np.max(np.abs(-dk * (2 * m * m1) - (eref - m1 * kref)) / kref) <= 2e-12
+    assert np.max(np.abs(-de * (2 * m) - (eref - kref)) / kref) <= 2e-12

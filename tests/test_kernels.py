@@ -162,8 +162,8 @@ _NEEDED = {1: 3, 3: 3, 5: 3}
 def _u_both_jit(r, z, r0, z0):
     g = kn._geometry(r, z, r0, z0)
     closed = kn._u_closed(g, _NEEDED, jnp.asarray(True))
-    trap = kn._u_trap(g, _NEEDED, jnp.asarray(False))
-    return g, closed, trap
+    far = kn._u_far(g, _NEEDED, jnp.asarray(False))
+    return g, closed, far
 
 
 def _u_both(r, z, r0, z0):
@@ -223,7 +223,7 @@ def test_laplace_single_closed_form():
 
 
 def test_branches_agree_at_split():
-    """Closed form and trapezoid U(n, p) agree at m1 = M1_SPLIT to 1e-13."""
+    """Closed form and far-pair series U(n, p) agree at m1 = M1_SPLIT to 1e-13."""
     rng = np.random.default_rng(7)
     pts = []
     for _ in range(12):
@@ -237,21 +237,28 @@ def test_branches_agree_at_split():
             else:
                 hi = mid
         pts.append((r0 + lo * math.cos(a), z0 + lo * math.sin(a), r0, z0))
-    _, closed, trap = _u_both(*(np.array(c) for c in zip(*pts)))
-    worst = max(float(np.max(np.abs(np.asarray(closed[k][0]) / np.asarray(trap[k]) - 1))) for k in closed)
+    _, closed, far = _u_both(*(np.array(c) for c in zip(*pts)))
+    worst = max(float(np.max(np.abs(np.asarray(closed[k][0]) / np.asarray(far[k]) - 1))) for k in closed)
     assert worst <= 1e-13, worst
 
 
-def test_trapezoid_converged():
-    """N_TRAP points are converged at the worst point of the trapezoid branch (m = 1/2)."""
-    P, b = 2.0, 1.0  # r0 = 1: Q = 4, m1 = 1/2, m = 1/2
+def test_far_series_against_the_trapezoid_rule():
+    """The far-pair Chebyshev series against a 2000-point trapezoid rule in phi, 0 <= m <= 1/2.
+
+    2000 points are exact to round-off (nearest singularity at Im phi = acosh(2/m - 1) >= 1.76);
+    the series are fitted to a 200-point midpoint rule in theta: measured 1.5e-15, bound 4e-15.
+    """
     phi = 2 * np.pi * np.arange(2000) / 2000
     u = 1 - np.cos(phi)
-    g, _, trap = _u_both(*(np.array([x]) for x in _point_with(P, b)))
-    for (n, p), v in trap.items():
-        ref = 2 * np.pi * np.mean(u**n * (g["P"][0] + g["b"][0] * u) ** (-p / 2))
-        assert abs(v[0] / ref - 1) <= 2e-15
-    assert abs(g["P"][0] / g["Q"][0] - 0.5) < 1e-14
+    worst = 0.0
+    for m in (0.0, 1e-6, 0.05, 0.17, 0.3, 0.42, 0.5):
+        b = 0.5 * m * 4.0  # r0 = 1: Q = P + 2 b = 4, m = 2 b / Q
+        P = 4.0 - 2 * b
+        g, _, far = _u_both(*(np.array([x]) for x in _point_with(P, b)))
+        for (n, p), v in far.items():
+            ref = 2 * np.pi * np.mean(u**n * (g["P"][0] + g["b"][0] * u) ** (-p / 2))
+            worst = max(worst, abs(v[0] / ref - 1))
+    assert worst <= 4e-15, worst
 
 
 def _point_with(P, b):
@@ -360,7 +367,7 @@ def test_window():
     assert abs(w[4] - 0.5) < 1e-15  # symmetric bump
     g = jax.jit(jax.vmap(jax.grad(log_window)))(m1)
     assert np.all(np.isfinite(g)) and np.all(np.abs(np.asarray(g)[[0, 1, 2, 6, 7, 8, 9]]) <= 1e-12)
-    # logc vanishes wherever the trapezoid branch is used
+    # logc vanishes wherever the far-pair branch is used
     got = _cases_eval()
     for i, case in enumerate(CASES):
         if _m1(case[0], case[1], case[4], case[5]) >= kn.M1_SPLIT:
@@ -387,7 +394,7 @@ def _scalar_fn(key):
 
 GRAD_POINTS = np.array(
     [
-        (1.3, 0.4, 0.6, 0.8, 0.5, -0.2),  # m small-ish, trapezoid
+        (1.3, 0.4, 0.6, 0.8, 0.5, -0.2),  # m small-ish, far-pair series
         (0.2, 1.5, 0.6, -0.8, 1.7, -0.4),  # m small
         (1.0 + 1.2e-3, 0.5 + 1.6e-3, 0.8, -0.6, 1.0, 0.5),  # m1 ~ 1e-6
         (1.0 + 2e-2, 0.5 - 1e-2, 0.8, -0.6, 1.0, 0.5),  # m1 ~ 1e-4 (window = 1)
