@@ -26,6 +26,8 @@ On the frozen geometry X* (Veerapaneni et al. 2009, J. Comput. Phys. 228, 7233):
    the frozen curvature only (J = J_b), the tension term is explicit in the
    shape, and high-wavenumber modes go unstable above dt ~ 1/(zeta k): BP(t_m,
    t_m) at n = 16 needed dt <= 0.025 (strongly tense membrane after the reversal).
+   On the mirror path (numerics.symmetry) this system is solved for the
+   solutions symmetric about the equator only (3 n/2 + 2 unknowns, ``_mirror_fold``).
 4. Nodes move with the material (Lagrangian); when the spacing becomes
    uneven (max/min of ds/dalpha - 1 above numerics.reparametrize_threshold),
    every state array is relabelled to equal arclength of X^{n+1} by spectral
@@ -38,6 +40,7 @@ as a status code: the state freezes at the last good step.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import equinox as eqx
 import jax
@@ -309,12 +312,17 @@ class Stepper(eqx.Module):
         f_bend = jnp.concatenate(membrane.bending_force(frozen, physics.chi))
         jac = jax.jacfwd(membrane.membrane_force_flat)(x_star, physics.chi, zeta_prev)
         force = f_bend + jac @ (x_hat / gamma - x_star) + physics.beta * jnp.concatenate([fe_r, fe_z])
+        # [[I - (dt/gamma) M J, -M T], [Div, 0]] [u; zeta] = [M force; 0], on the mirror path restricted to
+        # solutions symmetric about the equator: u = S_u v, zeta = S_t w, rows of the upper half (R)
+        (rows_u, fold_u), (rows_t, fold_t) = _mirror_fold(n1) if numerics.mirror else _no_fold(n1)
+        mob_rows = mob[rows_u]
         system = jnp.block([
-            [jnp.eye(2 * n1) - (dt / gamma) * mob @ jac, -mob @ membrane.tension_matrix(geo)],
-            [membrane.divergence_matrix(geo), jnp.zeros((n1, n1))],
+            [fold_u[rows_u] - (dt / gamma) * mob_rows @ (jac @ fold_u), -mob_rows @ (membrane.tension_matrix(geo) @ fold_t)],
+            [membrane.divergence_matrix(geo)[rows_t] @ fold_u, jnp.zeros((rows_t.size, fold_t.shape[1]))],
         ])
-        sol = jnp.linalg.solve(system, jnp.concatenate([mob @ force, jnp.zeros(n1)]))
-        return (x_hat + dt * sol[: 2 * n1]) / gamma, sol[2 * n1:]
+        sol = jnp.linalg.solve(system, jnp.concatenate([mob_rows @ force, jnp.zeros(rows_t.size)]))
+        velocity, tension = fold_u @ sol[: fold_u.shape[1]], fold_t @ sol[fold_u.shape[1]:]
+        return (x_hat + dt * velocity) / gamma, tension
 
     def _relabel(self, new, old):
         """Step 4: relabel every field of the new (6, n+1) and old (3, n+1: r, z, phi) states to
@@ -363,6 +371,36 @@ def resolution(shape: Shape):
 #: mirror z -> -z (alpha -> pi - alpha)
 _MIRROR_ROWS = np.array([0, 1, 2, 3, outputs.LOG_PORES_ROW])
 _MIRROR_PARITY = np.array([1.0, -1.0, -1.0, 1.0, 1.0])[:, None]
+
+
+def _no_fold(n1: int):
+    """(rows, identity) of the velocity (r, z) and tension unknowns: the full system."""
+    return ((np.arange(2 * n1), np.eye(2 * n1)), (np.arange(n1), np.eye(n1)))
+
+
+@functools.lru_cache(maxsize=None)
+def _mirror_fold(n1: int):
+    """(rows, S) of the velocity (r, z) and the tension for fields symmetric about the equator.
+
+    A symmetric field (u_r and zeta even, u_z odd under alpha -> pi - alpha) is S y with y its
+    values on the upper half (i <= n/2; u_z without the equator node, where it vanishes). The
+    step's operators commute with the mirror, so R A S y = R b (R: the rows of y's nodes) has the
+    symmetric solution of A x = b: a system of 3 n/2 + 2 unknowns instead of 3 (n + 1).
+    """
+    n = n1 - 1
+    half = n // 2
+
+    def fold(count, parity):
+        s = np.zeros((n1, count))
+        for j in range(count):
+            s[n - j, j] = parity
+            s[j, j] = 1.0  # the equator node (j = n - j) once
+        return s
+
+    even, odd = fold(half + 1, 1.0), fold(half, -1.0)
+    velocity = np.block([[even, np.zeros((n1, half))], [np.zeros((n1, half + 1)), odd]])
+    velocity_rows = np.concatenate([np.arange(half + 1), n1 + np.arange(half)])
+    return (velocity_rows, velocity), (np.arange(half + 1), even)
 
 
 def _symmetrised(fields):

@@ -121,7 +121,8 @@ def test_field_free_shortcut_matches_general_path(start16):
 
 
 def test_mirror_symmetric_path_matches_general_path(start16):
-    """symmetry='mirror' (half the kernel rows, symmetrised state) reproduces the general path through a
+    """symmetry='mirror' (half the kernel rows, symmetrised state, the Stokes system restricted to symmetric
+    solutions: integrate._mirror_fold) reproduces the general path through a
     reversal and switch-off; 'auto' picks it for a symmetric start and not for a shifted one."""
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     pulse = pulses.bipolar(3.0, 3.0)
