@@ -309,15 +309,17 @@ class Stepper(eqx.Module):
         fe_r, fe_z = electric.traction(tau_n, tau_t, geo)
         mob = stokes.mobility(frozen, physics, self.rule, self.unit_viscosity_ratio, layers.stokes_single,
                               mirror=numerics.mirror)
-        f_bend = jnp.concatenate(membrane.bending_force(frozen, physics.chi))
-        jac = jax.jacfwd(membrane.membrane_force_flat)(x_star, physics.chi, zeta_prev)
-        force = f_bend + jac @ (x_hat / gamma - x_star) + physics.beta * jnp.concatenate([fe_r, fe_z])
         # [[I - (dt/gamma) M J, -M T], [Div, 0]] [u; zeta] = [M force; 0], on the mirror path restricted to
-        # solutions symmetric about the equator: u = S_u v, zeta = S_t w, rows of the upper half (R)
+        # solutions symmetric about the equator: u = S_u v, zeta = S_t w, rows of the upper half (R);
+        # the Jacobian J is needed only along the columns of S_u (forward mode, one JVP per column)
         (rows_u, fold_u), (rows_t, fold_t) = _mirror_fold(n1) if numerics.mirror else _no_fold(n1)
+        f_bend = jnp.concatenate(membrane.bending_force(frozen, physics.chi))
+        jac_fold = jax.vmap(lambda v: jax.jvp(lambda x: membrane.membrane_force_flat(x, physics.chi, zeta_prev),
+                                              (x_star,), (v,))[1], in_axes=1, out_axes=1)(jnp.asarray(fold_u))
+        force = f_bend + jac_fold @ (x_hat / gamma - x_star)[rows_u] + physics.beta * jnp.concatenate([fe_r, fe_z])
         mob_rows = mob[rows_u]
         system = jnp.block([
-            [fold_u[rows_u] - (dt / gamma) * mob_rows @ (jac @ fold_u), -mob_rows @ (membrane.tension_matrix(geo) @ fold_t)],
+            [fold_u[rows_u] - (dt / gamma) * mob_rows @ jac_fold, -mob_rows @ (membrane.tension_matrix(geo) @ fold_t)],
             [membrane.divergence_matrix(geo)[rows_t] @ fold_u, jnp.zeros((rows_t.size, fold_t.shape[1]))],
         ])
         sol = jnp.linalg.solve(system, jnp.concatenate([mob_rows @ force, jnp.zeros(rows_t.size)]))
