@@ -181,11 +181,18 @@ def centroid_z(shape: Shape):
     return jnp.pi * jnp.dot(w, -shape.r**2 * shape.z * dz) / volume(shape)
 
 
+@functools.lru_cache(maxsize=None)
+def _dense_search(n: int, odd: bool, oversample: int):
+    """Angles (oversample n + 1 equispaced on [0, pi]) and the interpolation matrix onto them (numpy, cached)."""
+    fine = np.linspace(0.0, np.pi, oversample * n + 1)
+    return fine, spectral.interpolation_matrix(n, fine, odd)
+
+
 def _extremum(f, odd: bool, sign: float, oversample: int = 8, newton_steps: int = 4):
     """sign * max(sign * f) of the interpolant: dense search then Newton on f'(alpha) = 0."""
     n = f.shape[-1] - 1
-    fine = jnp.linspace(0.0, jnp.pi, oversample * n + 1)
-    values = spectral.evaluate(f, fine, odd)
+    fine, to_fine = _dense_search(n, odd, oversample)
+    values = jnp.asarray(to_fine) @ f
     def newton(_, a):
         d1 = spectral.evaluate(f, a, odd, order=1)
         d2 = spectral.evaluate(f, a, odd, order=2)
@@ -193,7 +200,7 @@ def _extremum(f, odd: bool, sign: float, oversample: int = 8, newton_steps: int 
         return jnp.clip(a - jnp.clip(step, -jnp.pi / n, jnp.pi / n), 0.0, jnp.pi)
 
     # fori_loop rather than an unrolled loop: one compiled body (compile time)
-    a = jax.lax.fori_loop(0, newton_steps, newton, fine[jnp.argmax(sign * values)])
+    a = jax.lax.fori_loop(0, newton_steps, newton, jnp.asarray(fine)[jnp.argmax(sign * values)])
     return jnp.maximum(sign * spectral.evaluate(f, a, odd), jnp.max(sign * values)) * sign
 
 

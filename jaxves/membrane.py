@@ -7,7 +7,6 @@ E_b = 2 kappa int H^2 dA, a tense sphere (zeta > 0) is pulled inward.
 """
 from __future__ import annotations
 
-import functools
 
 import jax.numpy as jnp
 import numpy as np
@@ -41,17 +40,10 @@ def tension_force(shape: Shape, zeta, geo: Geometry | None = None):
     return magnitude * geo.n_r + zeta_s * geo.t_r, magnitude * geo.n_z + zeta_s * geo.t_z
 
 
-@functools.lru_cache(maxsize=None)
-def _derivative_matrices(n: int):
-    alpha = spectral.nodes(n)
-    return (spectral.interpolation_matrix(n, alpha, odd=False, order=1),
-            spectral.interpolation_matrix(n, alpha, odd=True, order=1))
-
-
 def tension_matrix(geo: Geometry):
     """Matrix T (2(n+1), n+1) with [f_r; f_z] = T zeta (the linear map of ``tension_force``)."""
     n = geo.r.shape[-1] - 1
-    d_even = jnp.asarray(_derivative_matrices(n)[0])
+    d_even = jnp.asarray(spectral.derivative_matrix(n, odd=False))
     ds = d_even / geo.speed[:, None]
     top = jnp.diag(-2.0 * geo.H * geo.n_r) + geo.t_r[:, None] * ds
     bottom = jnp.diag(-2.0 * geo.H * geo.n_z) + geo.t_z[:, None] * ds
@@ -61,7 +53,7 @@ def tension_matrix(geo: Geometry):
 def divergence_matrix(geo: Geometry):
     """Matrix Div (n+1, 2(n+1)) of div_s u = t . du/ds + u_r / r (2 du_r/ds on the axis)."""
     n = geo.r.shape[-1] - 1
-    d_even, d_odd = (jnp.asarray(m) for m in _derivative_matrices(n))
+    d_even, d_odd = (jnp.asarray(spectral.derivative_matrix(n, odd)) for odd in (False, True))
     pole = np.zeros(n + 1, dtype=bool)
     pole[[0, -1]] = True
     pole = jnp.asarray(pole)

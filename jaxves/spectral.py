@@ -14,6 +14,8 @@ Parity is passed as ``odd=True/False``. Functions are pure and jittable.
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import jax.numpy as jnp
 
@@ -34,18 +36,45 @@ def _coefficients(f, odd: bool):
     return jnp.fft.rfft(extend(f, odd), axis=-1)
 
 
+#: largest n whose derivatives are a dense matrix product; above it, the FFT
+MATRIX_DERIVATIVE_MAX_N = 64
+
+
 def derivative(f, odd: bool, order: int = 1):
     """d^order f / d alpha^order at the nodes (result has the opposite parity if order is odd).
 
-    Multiplies the Fourier coefficients by (i k)^order; the Nyquist mode is
-    dropped for odd orders (its derivative vanishes at the nodes).
+    Multiplies the Fourier coefficients by (i k)^order; the Nyquist mode is dropped for
+    odd orders (its derivative vanishes at the nodes). Up to n = MATRIX_DERIVATIVE_MAX_N
+    as one dense matrix on the node values (``derivative_matrix``: one operation of the
+    compiled step instead of the FFT pair and the extension, and cheaper at these sizes,
+    benchmarks/results/speed.md); above it by the FFT (O(n log n), and half the matrix's
+    round-off in second derivatives at n = 128: 4e-13 against 9e-13 relative).
     """
     n = f.shape[-1] - 1
+    if n <= MATRIX_DERIVATIVE_MAX_N:
+        return f @ jnp.asarray(derivative_matrix(n, odd, order).T)
     k = jnp.arange(n + 1)
     mult = (1j * k) ** order
     if order % 2 == 1:
         mult = mult.at[n].set(0.0)
     return jnp.fft.irfft(_coefficients(f, odd) * mult, n=2 * n, axis=-1)[..., : n + 1]
+
+
+@functools.lru_cache(maxsize=None)
+def derivative_matrix(n: int, odd: bool, order: int = 1) -> np.ndarray:
+    """(n+1, n+1) matrix D with D @ f = d^order f / d alpha^order at the nodes (numpy, cached).
+
+    Column j is the FFT derivative of the unit vector e_j: (i k)^order on the rfft of its
+    2n-point extension, the Nyquist mode dropped for odd orders (its derivative vanishes
+    at the nodes).
+    """
+    eye = np.eye(n + 1)
+    extended = np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
+    k = np.arange(n + 1)
+    mult = (1j * k) ** order
+    if order % 2 == 1:
+        mult[n] = 0.0
+    return np.fft.irfft(np.fft.rfft(extended, axis=1) * mult, n=2 * n, axis=1)[:, : n + 1].T
 
 
 def _series_weights(n: int):

@@ -334,3 +334,25 @@ def test_without_x64_rejected_with_hint():
     assert len(lines) == 4, out.stdout
     for ln in lines:
         assert ln.startswith("TYPEERROR") and X64_HINT in ln, ln
+
+
+@pytest.mark.parametrize("n", [32, 64, 128])
+def test_spectral_derivatives_against_analytic(n):
+    """spectral.derivative (a dense matrix up to MATRIX_DERIVATIVE_MAX_N = 64, the FFT above) of an even
+    and an odd analytic field against their exact derivatives: round-off, O(n^order eps) (measured at
+    n = 128, order 2: 6e-13); and both paths against each other at n = 64."""
+    a = spectral.nodes(n)
+    even = np.exp(np.cos(2 * a))
+    exact_even = (-2 * np.sin(2 * a) * even, (4 * np.sin(2 * a) ** 2 - 4 * np.cos(2 * a)) * even)
+    odd = np.sin(a) * np.exp(np.cos(a))
+    exact_odd = ((np.cos(a) - np.sin(a) ** 2) * np.exp(np.cos(a)),
+                 (-3 * np.sin(a) * np.cos(a) - np.sin(a) + np.sin(a) ** 3) * np.exp(np.cos(a)))
+    for f, is_odd, exact in ((even, False, exact_even), (odd, True, exact_odd)):
+        for order in (1, 2):
+            got = np.asarray(spectral.derivative(jnp.asarray(f), is_odd, order))
+            bound = 20 * np.finfo(float).eps * n**order
+            assert max_err(got, exact[order - 1]) / np.max(np.abs(exact[order - 1])) < bound, (n, is_odd, order)
+    if n == spectral.MATRIX_DERIVATIVE_MAX_N:
+        k = jnp.arange(n + 1)
+        fft = jnp.fft.irfft(spectral._coefficients(jnp.asarray(even), False) * (1j * k) ** 2, n=2 * n)[: n + 1]
+        assert max_err(spectral.derivative(jnp.asarray(even), False, 2), fft) < 1e-12 * float(jnp.max(jnp.abs(fft)))
