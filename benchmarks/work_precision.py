@@ -69,9 +69,10 @@ CASES = {"UP(t_m) beta=2": "up-tm", "DC beta=4.6 chi=0.02": "conservation-beta4.
 STEPS_PER_CHUNK = 100
 
 
-def run_fixed(shape, physics, pulse, t_end, n, dt, scheme):
-    """Per-step t, AR, TMP at the north pole, area, volume of a run (dict of numpy arrays), CPU and wall time."""
-    numerics = jaxves.Numerics(n=n, dt=dt, scheme=scheme)
+def run_fixed(shape, physics, pulse, t_end, n, dt, scheme, rtol=0.0):
+    """Per-step t, AR, TMP at the north pole, area, volume of a run (dict of numpy arrays), CPU and wall time
+    (rtol > 0: error-controlled steps, rtol = atol, dt the largest step)."""
+    numerics = jaxves.Numerics(n=n, dt=dt, scheme=scheme, rtol=rtol, atol=rtol if rtol else jaxves.Numerics.atol)
     c0, w0 = time.process_time(), time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a failed run is reported in the table
@@ -81,7 +82,7 @@ def run_fixed(shape, physics, pulse, t_end, n, dt, scheme):
     out = {k: np.asarray(getattr(res, k)) for k in ("t", "aspect_ratio", "tmp_pole", "area", "volume")}
     if res.status:
         out["message"] = res.message
-    out.update(status=res.status, cpu=cpu, wall=wall, steps=res.metadata["steps"])
+    out.update(status=res.status, cpu=cpu, wall=wall, steps=res.metadata.get("steps", len(out["t"]) - 1))
     return out
 
 
@@ -139,6 +140,10 @@ def main(argv=None):
     ap.add_argument("--schemes", nargs="*", default=["sbdf1", "sbdf2"])
     ap.add_argument("--ext-dts", type=float, nargs="*", default=[0.00625, 0.003125, 0.0015625])
     ap.add_argument("--ext-ns", type=int, nargs="*", default=[24, 32])
+    ap.add_argument("--rtols", type=float, nargs="*", default=[1e-4, 1e-5, 1e-6, 1e-7],
+                    help="error-controlled runs (rtol = atol, largest step --adaptive-dt), scheme 'adaptive'")
+    ap.add_argument("--rtol-ns", type=int, nargs="*", default=[24, 32])
+    ap.add_argument("--adaptive-dt", type=float, default=0.5)
     ap.add_argument("--ref-n", type=int, default=32)
     ap.add_argument("--ref-dt", type=float, default=0.00125, help="Richardson from ref-dt and ref-dt/2")
     ap.add_argument("--richardson-order", type=float, default=1.0,
@@ -158,6 +163,7 @@ def main(argv=None):
         args.ns, args.dts, args.ref_n, args.ref_dt = [16, 24], [0.2, 0.1, 0.05], 24, 0.0125
         args.ext_dts, args.ext_ns, args.check_n, args.check_dt = [0.025], [24], 32, 0.025
         args.order_n, args.t_end_cap, args.out = 24, 12.0, "/tmp/work_precision"
+        args.rtols, args.rtol_ns = [1e-4], [24]
     os.makedirs(args.out, exist_ok=True)
     log = lambda s: print(s, flush=True)  # noqa: E731
     load = os.getloadavg()
@@ -174,18 +180,20 @@ def main(argv=None):
 
     compile_cost = {}
 
-    def warm(n, scheme):
-        if (n, scheme) not in compile_cost:
-            c = first
-            r = run_fixed(c["shape"], c["physics"], c["pulse"], STEPS_PER_CHUNK * 0.01, n, 0.01, scheme)
-            compile_cost[(n, scheme)] = (r["cpu"], r["wall"])
-            log(f"compile n={n} {scheme}: {r['cpu']:.1f} s CPU, {r['wall']:.1f} s wall")
+    def warm(n, scheme, rtol, label):
+        # the fixed-step program serves both cases; the error-controlled one compiles per pulse kind
+        program = (n, f"adaptive {cases[label]['preset'].name}" if rtol else scheme)
+        if program not in compile_cost:
+            c = cases[label] if rtol else first
+            r = run_fixed(c["shape"], c["physics"], c["pulse"], STEPS_PER_CHUNK * 0.01, n, 0.01, scheme, rtol)
+            compile_cost[program] = (r["cpu"], r["wall"])
+            log(f"compile n={n} {program[1]}: {r['cpu']:.1f} s CPU, {r['wall']:.1f} s wall")
 
-    def run(label, n, dt, scheme):
-        warm(n, scheme)
+    def run(label, n, dt, scheme, rtol=0.0):
+        warm(n, scheme, rtol, label)
         c = cases[label]
-        r = run_fixed(c["shape"], c["physics"], c["pulse"], c["t_end"], n, dt, scheme)
-        log(f"  {label:<22} n={n:<3} dt={dt:<9g} {scheme}: {r['steps']} steps, {r['cpu']:.1f} s CPU, "
+        r = run_fixed(c["shape"], c["physics"], c["pulse"], c["t_end"], n, dt, scheme, rtol)
+        log(f"  {label:<22} n={n:<3} dt={dt:<9g} {scheme} rtol={rtol:g}: {r['steps']} steps, {r['cpu']:.1f} s CPU, "
             f"{r['wall']:.1f} s wall" + (f"  [{r['message']}]" if r["status"] else ""))
         return r
 
@@ -232,6 +240,12 @@ def main(argv=None):
             row.update(errors(r, ref), cpu=r["cpu"], wall=r["wall"], steps=r["steps"], status=r["status"],
                        message=r.get("message", "ok"))
             rows.append(row)
+        for n in sorted(args.rtol_ns):
+            for rtol in sorted(args.rtols, reverse=True):
+                r = run(label, n, args.adaptive_dt, "sbdf2", rtol)
+                rows.append(dict(case=label, n=n, dt=args.adaptive_dt, scheme="adaptive", rtol=rtol,
+                                 **errors(r, ref), cpu=r["cpu"], wall=r["wall"], steps=r["steps"], status=r["status"],
+                                 message=r.get("message", "ok")))
 
     # orders at order_n against the reference
     orders = {}
@@ -313,7 +327,7 @@ def figure(rows, cases, args, path):
         fig = Figure(figsize=(9.5, 6.8), layout="constrained")
         FigureCanvasAgg(fig)
         axes = fig.subplots(2, len(cases), squeeze=False)
-        styles = (("sbdf1", "--", "s", None), ("sbdf2", "-", "o", None))
+        styles = (("sbdf1", "--", "s", None), ("sbdf2", "-", "o", None), ("adaptive", ":", "^", None))
         for j, label in enumerate(cases):
             for i, (key, name) in enumerate((("ar_err", r"max$_t$ |AR $-$ AR$_{ref}$|"),
                                             ("tmp_err", r"max$_t$ |TMP$_{pole}$ $-$ ref|"))):
@@ -335,7 +349,8 @@ def figure(rows, cases, args, path):
                 ax.grid(True, which="major", lw=0.3, color="0.85")
             axes[0, j].legend(ncol=2, fontsize=6)
         fig.suptitle(f"jaxves work-precision; reference: Richardson from n={args.ref_n}, dt={args.ref_dt:g} and "
-                     f"{args.ref_dt / 2:g} (markers: dt from 0.2 down, left to right)", fontsize=9)
+                     f"{args.ref_dt / 2:g}; dt from 0.2 down and rtol = atol from 1e-4 down, left to right",
+                     fontsize=9)
         fig.savefig(path, dpi=150)
 
 
@@ -355,7 +370,8 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
          "|AR - AR_ref| (reference interpolated onto the run's step times), |final AR - ref|, max over time of "
          "|TMP_pole - ref|; drifts are max over the run of |A/A0 - 1|, |V/V0 - 1|. CPU = time.process_time of the "
          "run, compile excluded (runs through jaxves.simulate; one compiled program per (n, scheme), reused for "
-         "every dt and both cases). The step restarts with SBDF1 where the level jumps; before that, sbdf2 was "
+         "every dt and both cases; the error-controlled program compiles once per n and pulse kind, its drive being "
+         "part of the program's structure). The step restarts with SBDF1 where the level jumps; before that, sbdf2 was "
          "first order here (slope 0.97 of the max AR error for UP(t_m)). End times: "
          + ", ".join(f"{k}: {v:g}" for k, v in meta["t_end"].items()) + ".", "",
          "## Cheapest settings for a target max |AR - AR_ref|", "",
@@ -368,7 +384,8 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
         if r is None:
             L.append(f"| {label} | {tol:g} | not reached in the grid | | | | | | | | estimate at n = {args.order_n}: {est} |")
         else:
-            L.append(f"| {label} | {tol:g} | {r['n']} | {r['dt']:g} | {r['scheme']} | {r['cpu']:.2f} | {_e(r['ar_err'])} | "
+            scheme = f"adaptive, rtol = {r['rtol']:g}" if r["scheme"] == "adaptive" else r["scheme"]
+            L.append(f"| {label} | {tol:g} | {r['n']} | {r['dt']:g} | {scheme} | {r['cpu']:.2f} | {_e(r['ar_err'])} | "
                      f"{_e(r['final_ar_err'])} | {_e(r['tmp_err'])} | {_e(r['area_drift'])} | {_e(r['volume_drift'])} |")
     L += ["", "## Temporal convergence order", "",
           f"At n = {args.order_n} (spatially converged at these error levels, see the spatial check), against the "
@@ -382,6 +399,17 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
         ft = f"p = {f['p']:.2f}, C = {f['C']:.3g}" if f else "n/a"
         L.append(f"| {label} | {scheme} | {max(o['dts']):g} - {min(o['dts']):g} | {o['ar']:.2f} | {o['final']:.2f} | "
                  f"{o['tmp']:.2f} | {ft} | {pw} |")
+    adaptive = [r for r in rows if r["scheme"] == "adaptive"]
+    if adaptive:
+        L += ["", "## Error-controlled steps: achieved against requested", "",
+              "rtol = atol (the local error per step, RMS over the nodes of the shape and the TMP, jaxves.adaptive), "
+              "largest step dt; the achieved error is the max over time of |AR - AR_ref| (a global error).", "",
+              "| case | n | rtol | accepted steps | CPU s | max AR err | max AR err / rtol | status |",
+              "|---|---|---|---|---|---|---|---|"]
+        for r in adaptive:
+            ratio = r["ar_err"] / r["rtol"] if math.isfinite(r["ar_err"]) else math.nan
+            L.append(f"| {r['case']} | {r['n']} | {r['rtol']:g} | {r['steps']} | {r['cpu']:.2f} | {_e(r['ar_err'])} | "
+                     f"{ratio:.3g} | {r['message']} |")
     L += ["", "## Accuracy of the reference", "",
           "| case | check | max AR err | final AR err | TMP err | CPU s |", "|---|---|---|---|---|---|"]
     for (label, tag), r in ref_checks.items():
@@ -393,7 +421,8 @@ def write_md(rows, orders, targets, ref_checks, meta, args, path):
         if r.get("skipped"):
             L.append(f"| {r['case']} | {r['n']} | {r['dt']:g} | {r['scheme']} | | | skipped: {r['reason']} | | | | | |")
         else:
-            L.append(f"| {r['case']} | {r['n']} | {r['dt']:g} | {r['scheme']} | {r['steps']} | {r['cpu']:.2f} | "
+            scheme = f"adaptive, rtol = atol = {r['rtol']:g}" if r["scheme"] == "adaptive" else r["scheme"]
+            L.append(f"| {r['case']} | {r['n']} | {r['dt']:g} | {scheme} | {r['steps']} | {r['cpu']:.2f} | "
                      f"{_e(r['ar_err'])} | {_e(r['final_ar_err'])} | {_e(r['tmp_err'])} | {_e(r['area_drift'])} | "
                      f"{_e(r['volume_drift'])} | {r['message']} |")
     L += ["", "Compile (CPU s, wall s) per program: "
