@@ -27,8 +27,6 @@ __all__ = [
     "ellipke_from_m1",
     "ellipk",
     "ellipe",
-    "log_parts",
-    "regular_parts",
     "ellip_core",
     "log_split",
 ]
@@ -38,9 +36,6 @@ __all__ = [
 _AGM_STEPS = 14
 # Below this m1 the E(m) = K(1 - S) form cancels (S -> 1); use Legendre instead.
 _M1_LEGENDRE = 0.5
-# Below this m1, regular_parts uses the Byrd & Friedman 900.07 power series.
-_M1_SERIES = 1e-2
-_SERIES_TERMS = 10
 
 
 def _agm(b0sq, c0sq, xp=jnp):
@@ -117,72 +112,6 @@ def ellipe(m):
     return ellipke_from_m1(1.0 - m)[1]
 
 
-def log_parts(m1):
-    """Coefficients of (-ln m1) in K(m) and E(m) as m1 -> 0.
-
-    K(m) = Kr + Kl (-ln m1),  E(m) = Er + El (-ln m1), with Kr, Er, Kl, El
-    analytic in m1 near 0 (Byrd & Friedman 900.07, A&S 17.3.26/17.3.36):
-        Kl = K(m1)/pi         = (1/2) sum_j a_j^2 m1^j,
-        El = (K(m1)-E(m1))/pi = (1/2) sum_{j>=1} a_{j-1} a_j m1^j,
-    a_j = (1/2)_j / j!  (here K(m1) is K evaluated at parameter m1).
-    Valid for 0 <= m1 < 1.  Returns (Kl, El).
-    """
-    m1 = jnp.asarray(m1)
-    kp, sp = _agm(1.0 - m1, m1)
-    return kp / math.pi, kp * sp / math.pi
-
-
-def _series_coeffs():
-    """Coefficients of the regular parts (B&F 900.07):
-    Kr = sum_j a_j^2 (ln 4 - d_j) m1^j,
-    Er = 1 + sum_{j>=1} a_{j-1} a_j (ln 4 - d_j + 1/(2j(2j-1))) m1^j,
-    d_0 = 0, d_j = d_{j-1} + 2/((2j-1) 2j).
-    """
-    ln4 = math.log(4.0)
-    a = [1.0]
-    d = [0.0]
-    for j in range(1, _SERIES_TERMS + 1):
-        a.append(a[-1] * (2 * j - 1) / (2 * j))
-        d.append(d[-1] + 2.0 / ((2 * j - 1) * (2 * j)))
-    ck = [a[j] ** 2 * (ln4 - d[j]) for j in range(_SERIES_TERMS + 1)]
-    ce = [1.0] + [
-        a[j - 1] * a[j] * (ln4 - d[j] + 1.0 / (2 * j * (2 * j - 1)))
-        for j in range(1, _SERIES_TERMS + 1)
-    ]
-    return ck, ce
-
-
-_CK, _CE = _series_coeffs()
-
-
-def _horner(coeffs, x):
-    acc = jnp.full_like(x, coeffs[-1])
-    for c in coeffs[-2::-1]:
-        acc = acc * x + c
-    return acc
-
-
-def regular_parts(m1):
-    """Regular parts (Kr, Er) = (K - Kl (-ln m1), E - El (-ln m1)), see log_parts.
-
-    Analytic in m1 near 0; Kr -> ln 4 and Er -> 1 as m1 -> 0.  Valid for
-    0 <= m1 < 1: the B&F 900.07 power series (10 terms, error < 1e-20) for
-    m1 < 1e-2, the difference K - Kl (-ln m1) otherwise.
-    """
-    m1 = jnp.asarray(m1)
-    small = m1 < _M1_SERIES
-    m1d = jnp.where(small, _M1_SERIES, m1)  # safe argument for the log/AGM branch
-    k, e = ellipke_from_m1(m1d)
-    kl, el = log_parts(m1d)
-    lg = -jnp.log(m1d)
-    kr_d = k - kl * lg
-    er_d = e - el * lg
-    m1s = jnp.where(small, m1, 0.0)
-    kr_s = _horner(_CK, m1s)
-    er_s = _horner(_CE, m1s)
-    return jnp.where(small, kr_s, kr_d), jnp.where(small, er_s, er_d)
-
-
 #: Chebyshev degree of the log_split fits (max relative error of K and E 4e-16 / 1e-15, test_elliptic)
 _SPLIT_DEGREE = 22
 #: upper end of log_split's range in m1 (the ring kernels' closed-form range, kernels.M1_SPLIT)
@@ -210,8 +139,9 @@ _SPLIT = chebyshev.fit(_split_parts, 0.0, SPLIT_MAX, _SPLIT_DEGREE)
 def log_split(m1):
     """(Kr, Kl, Er, El) with K(m) = Kr + Kl (-ln m1) and E(m) = Er + El (-ln m1), 0 <= m1 <= 1/2.
 
-    The four parts are analytic in m1 (Byrd & Friedman 900.07, see log_parts and
-    regular_parts; their singularity nearest the interval is the log at m1 = 1, so the
+    The four parts are analytic in m1 (Byrd & Friedman 900.07: Kl = (1/2) sum a_j^2 m1^j,
+    El = (1/2) sum a_{j-1} a_j m1^j, a_j = (1/2)_j / j!, Kr -> ln 4, Er -> 1 as m1 -> 0;
+    their singularity nearest the interval is the log at m1 = 1, so the
     Chebyshev terms fall as 5.8^-k): Chebyshev series of degree 22 fitted at import to
     the AGM. No log is taken here: the caller forms -ln m1 (m1 > 0) once.
     """

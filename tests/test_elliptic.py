@@ -46,13 +46,10 @@ def _stack_grad(fn):
 
 KE = _padded(el.ellipke_from_m1)
 KE_M = _padded(lambda m: (el.ellipk(m), el.ellipe(m)))
-LOG = _padded(el.log_parts)
-REG = _padded(el.regular_parts)
 CORE5 = _padded(lambda x: el.ellip_core(x, 0.5))
 CORE9 = _padded(lambda x: el.ellip_core(x, 0.9))
 DKE = _padded(lambda x: tuple(_stack_grad(el.ellipke_from_m1)(x).T))
 DKE_M = _padded(lambda m: tuple(_stack_grad(lambda y: (el.ellipk(y), el.ellipe(y)))(m).T))
-DREG = _padded(lambda x: tuple(_stack_grad(el.regular_parts)(x).T))
 DCORE = _padded(lambda x: tuple(_stack_grad(lambda y: el.ellip_core(y, 0.5))(x).T))
 SPLIT = _padded(el.log_split)
 DSPLIT = _padded(lambda x: tuple(_stack_grad(el.log_split)(x).T))
@@ -95,7 +92,7 @@ def test_wrappers_and_shapes():
     assert np.max(np.abs(kk / sp.ellipk(m) - 1)) <= RTOL
     assert np.max(np.abs(ee / sp.ellipe(m) - 1)) <= RTOL
     # genuinely 2-D / scalar inputs: shapes by abstract evaluation (no compile)
-    for fn in (el.ellipk, el.ellipe, el.log_parts, el.regular_parts, el.ellipke_from_m1):
+    for fn in (el.ellipk, el.ellipe, el.log_split, el.ellipke_from_m1):
         out = jax.eval_shape(fn, jnp.asarray(m))
         for o in out if isinstance(out, tuple) else (out,):
             assert o.shape == m.shape and o.dtype == jnp.float64
@@ -125,56 +122,6 @@ def test_gradient_at_m_zero():
     assert abs(gk[0] - math.pi / 8) <= 1e-15 and abs(ge[0] + math.pi / 8) <= 1e-15
 
 
-def test_log_parts_vs_scipy():
-    m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -1.0), np.linspace(0.0, 0.99, 100)])
-    kl, elog = LOG(m1)
-    assert np.max(np.abs(kl / (sp.ellipk(m1) / math.pi) - 1)) <= RTOL
-    # El = (K(m1) - E(m1))/pi ~ m1/4: the scipy difference cancels for small m1,
-    # so compare there with the B&F series (1/2) sum a_{j-1} a_j m1^j.
-    big = m1 >= 1e-2
-    elref = (sp.ellipk(m1[big]) - sp.ellipe(m1[big])) / math.pi
-    assert np.max(np.abs(elog[big] / elref - 1)) <= 1e-13
-    x = m1[~big]
-    a = [1.0]
-    for j in range(1, 12):
-        a.append(a[-1] * (2 * j - 1) / (2 * j))
-    elser = 0.5 * sum(a[j - 1] * a[j] * x**j for j in range(1, 12))
-    pos = x > 0
-    assert np.all(elog[~big][~pos] == 0.0)
-    assert np.max(np.abs(elog[~big][pos] / elser[pos] - 1)) <= RTOL
-
-
-def test_regular_parts_limits_and_smoothness():
-    m1 = np.concatenate([[0.0], 10.0 ** -np.arange(300.0, 7.0, -1.0)])
-    kr, er = REG(m1)
-    ln4 = math.log(4.0)
-    # Kr = ln4 + (ln4 - 1) m1/4 + O(m1^2), Er = 1 + (ln4 - 1/2) m1/2 + O(m1^2)
-    assert np.max(np.abs(kr - (ln4 + (ln4 - 1) * m1 / 4))) <= 1e-15
-    assert np.max(np.abs(er - (1 + (ln4 - 0.5) * m1 / 2))) <= 1e-15
-    # against the scipy-based definition K - Kl (-ln m1) where it is well conditioned
-    x = np.linspace(1e-3, 0.9, 200)
-    kr, er = REG(x)
-    lg = -np.log(x)
-    k, e = _ref_ke(x)
-    krr = k - sp.ellipk(x) / math.pi * lg
-    err = e - (sp.ellipk(x) - sp.ellipe(x)) / math.pi * lg
-    assert np.max(np.abs(kr - krr)) <= 5e-15 * np.max(np.abs(k))
-    assert np.max(np.abs(er - err)) <= 5e-15 * np.max(np.abs(k))
-    # continuity across the series / difference switch at m1 = 1e-2
-    kr, er = REG([1e-2 * (1 - 1e-13), 1e-2])
-    assert abs(kr[1] - kr[0]) <= 1e-15 and abs(er[1] - er[0]) <= 1e-15
-
-
-def test_regular_parts_smooth_gradient():
-    # Kr, Er analytic in m1: derivatives finite and bounded as m1 -> 0,
-    # d Kr/d m1 -> (ln4 - 1)/4, d Er/d m1 -> (ln4 - 1/2)/2
-    gk, ge = DREG([0.0, 1e-300, 1e-12, 1e-4, 0.3, 0.9])
-    assert np.all(np.isfinite(gk)) and np.all(np.isfinite(ge))
-    ln4 = math.log(4.0)
-    assert abs(gk[0] - (ln4 - 1) / 4) <= 1e-15 and abs(ge[0] - (ln4 - 0.5) / 2) <= 1e-15
-    assert np.all(np.abs(gk) < 10) and np.all(np.abs(ge) < 10)
-
-
 @pytest.mark.parametrize("m1max", [0.5, 0.9])
 def test_core_consistency(m1max):
     m1 = np.concatenate([10.0 ** -np.arange(300.0, 0.0, -7.0), np.linspace(0.01, 1.0, 50)])
@@ -182,10 +129,10 @@ def test_core_consistency(m1max):
     k2, e2 = KE(m1)
     np.testing.assert_array_equal(k, k2)
     assert np.max(np.abs(e / e2 - 1)) <= 1e-15
-    ok = m1 <= m1max
-    kl2, el2 = LOG(m1[ok])
-    np.testing.assert_allclose(kl[ok], kl2, rtol=1e-15)
-    np.testing.assert_allclose(elog[ok], el2, rtol=1e-15)
+    ok = (m1 <= m1max) & (m1 <= 0.5)  # the B&F series converge fast enough for a reference below 1/2
+    kl2, el2 = _bf_log_parts(m1[ok])
+    np.testing.assert_allclose(kl[ok], kl2, rtol=2e-15)
+    np.testing.assert_allclose(elog[ok], el2, rtol=2e-15)
     if m1max == 0.5:
         # gradients finite everywhere including m = 0 (m1 = 1)
         assert all(np.all(np.isfinite(g)) for g in DCORE(m1))
@@ -216,9 +163,15 @@ def test_log_split_against_scipy():
     klref, elref = _bf_log_parts(m1)
     assert np.max(np.abs(kl / klref - 1)) <= 2e-15
     assert np.max(np.abs(elog / elref - 1)) <= 2e-15
-    # the regular parts at m1 -> 0: Kr -> ln 4, Er -> 1 (B&F 900.07)
-    kr0, _, er0, el0 = SPLIT([0.0])
-    assert abs(kr0[0] - math.log(4.0)) <= 1e-15 and abs(er0[0] - 1.0) <= 1e-15 and el0[0] == 0.0
+    # the regular parts at m1 -> 0 (B&F 900.07): Kr = ln4 + (ln4 - 1) m1/4 + O(m1^2),
+    # Er = 1 + (ln4 - 1/2) m1/2 + O(m1^2)
+    tiny = np.concatenate([[0.0], 10.0 ** -np.arange(300.0, 7.0, -1.0)])
+    kr0, _, er0, el0 = SPLIT(tiny)
+    ln4 = math.log(4.0)
+    assert np.max(np.abs(kr0 - (ln4 + (ln4 - 1) * tiny / 4))) <= 1e-15
+    assert np.max(np.abs(er0 - (1 + (ln4 - 0.5) * tiny / 2))) <= 1e-15 and el0[0] == 0.0
+    dkr, _, der, _ = DSPLIT([0.0])
+    assert abs(dkr[0] - (ln4 - 1) / 4) <= 1e-12 and abs(der[0] - (ln4 - 0.5) / 2) <= 1e-12
 
 
 def test_log_split_gradients():
