@@ -18,7 +18,7 @@ L_q = int_0^{pi/2} (1 - m sin^2)^q dtheta obeys
 For m <= 1/2, U(n, p) = 4 2^n Q^{-p/2} J_{n,p}(m) with
 J_{n,p}(m) = int_0^{pi/2} cos^{2n} theta (1 - m sin^2 theta)^{-p/2} dtheta, analytic
 for m < 1: a Chebyshev series in m on [0, 1/2] (degree 22; its terms fall as
-5.8^-k), fitted once to the periodic trapezoidal rule with FIT_POINTS points.
+5.8^-k), fitted once to the midpoint rule in theta with FIT_POINTS points.
 
 Each kernel returns (value, logc): logc is the coefficient of (-ln m1) in
 value (from K = Kr + Kl(-ln m1), E = Er + El(-ln m1)) times a C-infinity
@@ -55,13 +55,14 @@ __all__ = [
 M1_SPLIT = SPLIT_MAX
 #: Chebyshev degree of the far-pair integrals J_{n,p}(m), 0 <= m <= 1/2 (measured relative error 1.5e-15)
 FAR_DEGREE = 22
-#: midpoints on [0, pi/2] of the numpy trapezoid rule the far-pair series are fitted to
-#: (spectral: error ~ exp(-4 FIT_POINTS acosh(2/m - 1)), round-off at m = 1/2 for 40)
+#: midpoints on [0, pi/2] of the rule the far-pair series are fitted to (the integrand is smooth
+#: and periodic: the error falls exponentially with the points, at a rate set by the distance
+#: acosh(1/sqrt(m)) >= 0.88 of its singularity from the real axis; round-off long before 200)
 FIT_POINTS = 200
 _W_LO, _W_HI = 0.2, 0.5  # log window: 1 below _W_LO, 0 above _W_HI
 
 
-def far_integral_numpy(n: int, p: int, m):
+def _far_integral(n: int, p: int, m):
     """J_{n,p}(m) = int_0^{pi/2} cos^{2n} t (1 - m sin^2 t)^{-p/2} dt by the midpoint rule (numpy, m < 1)."""
     theta = (np.arange(FIT_POINTS) + 0.5) * (0.5 * np.pi / FIT_POINTS)
     integrand = np.cos(theta) ** (2 * n) * (1.0 - np.asarray(m)[..., None] * np.sin(theta) ** 2) ** (-0.5 * p)
@@ -70,7 +71,7 @@ def far_integral_numpy(n: int, p: int, m):
 
 @functools.lru_cache(maxsize=None)
 def _far_coefficients(n: int, p: int):
-    return chebyshev.fit(lambda m: (far_integral_numpy(n, p, m),), 0.0, 1.0 - M1_SPLIT, FAR_DEGREE)[0]
+    return chebyshev.fit(lambda m: (_far_integral(n, p, m),), 0.0, 1.0 - M1_SPLIT, FAR_DEGREE)[0]
 
 
 def _bump(x):

@@ -48,7 +48,7 @@ def derivative(f, odd: bool, order: int = 1):
     as one dense matrix on the node values (``derivative_matrix``: one operation of the
     compiled step instead of the FFT pair and the extension, and cheaper at these sizes,
     benchmarks/results/speed.md); above it by the FFT (O(n log n), and half the matrix's
-    round-off in second derivatives at n = 128: 4e-13 against 9e-13 relative).
+    round-off in second derivatives at n = 128: 4e-13 against 6e-13 relative).
     """
     n = f.shape[-1] - 1
     if n <= MATRIX_DERIVATIVE_MAX_N:

@@ -339,8 +339,9 @@ def test_without_x64_rejected_with_hint():
 @pytest.mark.parametrize("n", [32, 64, 128])
 def test_spectral_derivatives_against_analytic(n):
     """spectral.derivative (a dense matrix up to MATRIX_DERIVATIVE_MAX_N = 64, the FFT above) of an even
-    and an odd analytic field against their exact derivatives: round-off, O(n^order eps) (measured at
-    n = 128, order 2: 6e-13); and both paths against each other at n = 64."""
+    and an odd analytic field against their exact derivatives: round-off, O(n^order eps) (measured for
+    order 2: 1.6e-13 at n = 64 with the matrix, 4e-13 at n = 128 with the FFT; bound 20 eps n^order);
+    and both paths against each other at n = 64."""
     a = spectral.nodes(n)
     even = np.exp(np.cos(2 * a))
     exact_even = (-2 * np.sin(2 * a) * even, (4 * np.sin(2 * a) ** 2 - 4 * np.cos(2 * a)) * even)
