@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import equinox as eqx
 import jax
@@ -309,21 +310,31 @@ class Stepper(eqx.Module):
         fe_r, fe_z = electric.traction(tau_n, tau_t, geo)
         mob = stokes.mobility(frozen, physics, self.rule, self.unit_viscosity_ratio, layers.stokes_single,
                               mirror=numerics.mirror)
-        # [[I - (dt/gamma) M J, -M T], [Div, 0]] [u; zeta] = [M force; 0], on the mirror path restricted to
-        # solutions symmetric about the equator: u = S_u v, zeta = S_t w, rows of the upper half (R);
-        # the Jacobian J is needed only along the columns of S_u (forward mode, one JVP per column)
-        (rows_u, fold_u), (rows_t, fold_t) = _mirror_fold(n1) if numerics.mirror else _no_fold(n1)
+        # [[I - (dt/gamma) M J, -M T], [Div, 0]] [u; zeta] = [M force; 0]; on the mirror path restricted to
+        # solutions symmetric about the equator, u = S_u v, zeta = S_t w, on the rows of the upper half,
+        # with the Jacobian J needed only along the columns of S_u (forward mode, one JVP per column);
+        # R S_u = I, so the identity block stays an identity
+        fold = _mirror_fold(n1) if numerics.mirror else None
+        rows_u = slice(None) if fold is None else fold.velocity_rows
+        rows_t = slice(None) if fold is None else fold.tension_rows
+        tangents = jnp.eye(2 * n1) if fold is None else jnp.asarray(fold.velocity)
         f_bend = jnp.concatenate(membrane.bending_force(frozen, physics.chi))
-        jac_fold = jax.vmap(lambda v: jax.jvp(lambda x: membrane.membrane_force_flat(x, physics.chi, zeta_prev),
-                                              (x_star,), (v,))[1], in_axes=1, out_axes=1)(jnp.asarray(fold_u))
-        force = f_bend + jac_fold @ (x_hat / gamma - x_star)[rows_u] + physics.beta * jnp.concatenate([fe_r, fe_z])
+        jac = jax.vmap(lambda v: jax.jvp(lambda x: membrane.membrane_force_flat(x, physics.chi, zeta_prev),
+                                         (x_star,), (v,))[1], in_axes=1, out_axes=1)(tangents)
+        force = f_bend + jac @ (x_hat / gamma - x_star)[rows_u] + physics.beta * jnp.concatenate([fe_r, fe_z])
+        tension_force = membrane.tension_matrix(geo)
+        divergence = membrane.divergence_matrix(geo)[rows_t]
+        if fold is not None:
+            tension_force, divergence = tension_force @ fold.tension, divergence @ fold.velocity
         mob_rows = mob[rows_u]
         system = jnp.block([
-            [fold_u[rows_u] - (dt / gamma) * mob_rows @ jac_fold, -mob_rows @ (membrane.tension_matrix(geo) @ fold_t)],
-            [membrane.divergence_matrix(geo)[rows_t] @ fold_u, jnp.zeros((rows_t.size, fold_t.shape[1]))],
+            [jnp.eye(jac.shape[1]) - (dt / gamma) * mob_rows @ jac, -mob_rows @ tension_force],
+            [divergence, jnp.zeros((divergence.shape[0], tension_force.shape[1]))],
         ])
-        sol = jnp.linalg.solve(system, jnp.concatenate([mob_rows @ force, jnp.zeros(rows_t.size)]))
-        velocity, tension = fold_u @ sol[: fold_u.shape[1]], fold_t @ sol[fold_u.shape[1]:]
+        sol = jnp.linalg.solve(system, jnp.concatenate([mob_rows @ force, jnp.zeros(divergence.shape[0])]))
+        velocity, tension = sol[: jac.shape[1]], sol[jac.shape[1]:]
+        if fold is not None:
+            velocity, tension = fold.velocity @ velocity, fold.tension @ tension
         return (x_hat + dt * velocity) / gamma, tension
 
     def _relabel(self, new, old):
@@ -375,14 +386,18 @@ _MIRROR_ROWS = np.array([0, 1, 2, 3, outputs.LOG_PORES_ROW])
 _MIRROR_PARITY = np.array([1.0, -1.0, -1.0, 1.0, 1.0])[:, None]
 
 
-def _no_fold(n1: int):
-    """(rows, identity) of the velocity (r, z) and tension unknowns: the full system."""
-    return ((np.arange(2 * n1), np.eye(2 * n1)), (np.arange(n1), np.eye(n1)))
+class _MirrorFold(NamedTuple):
+    """Symmetric fields as S y: the bases S (numpy) and the rows of y's nodes (see ``_mirror_fold``)."""
+
+    velocity_rows: np.ndarray
+    velocity: np.ndarray  # (2(n+1), n + 1): [u_r; u_z] from u_r at i <= n/2 and u_z at i < n/2
+    tension_rows: np.ndarray
+    tension: np.ndarray  # (n+1, n/2 + 1)
 
 
 @functools.lru_cache(maxsize=None)
-def _mirror_fold(n1: int):
-    """(rows, S) of the velocity (r, z) and the tension for fields symmetric about the equator.
+def _mirror_fold(n1: int) -> _MirrorFold:
+    """The bases S and rows R of the velocity (r, z) and the tension for fields symmetric about the equator.
 
     A symmetric field (u_r and zeta even, u_z odd under alpha -> pi - alpha) is S y with y its
     values on the upper half (i <= n/2; u_z without the equator node, where it vanishes). The
@@ -402,7 +417,7 @@ def _mirror_fold(n1: int):
     even, odd = fold(half + 1, 1.0), fold(half, -1.0)
     velocity = np.block([[even, np.zeros((n1, half))], [np.zeros((n1, half + 1)), odd]])
     velocity_rows = np.concatenate([np.arange(half + 1), n1 + np.arange(half)])
-    return (velocity_rows, velocity), (np.arange(half + 1), even)
+    return _MirrorFold(velocity_rows, velocity, np.arange(half + 1), even)
 
 
 def _symmetrised(fields):

@@ -53,11 +53,21 @@ def derivative(f, odd: bool, order: int = 1):
     n = f.shape[-1] - 1
     if n <= MATRIX_DERIVATIVE_MAX_N:
         return f @ jnp.asarray(derivative_matrix(n, odd, order).T)
-    k = jnp.arange(n + 1)
-    mult = (1j * k) ** order
+    return jnp.fft.irfft(_coefficients(f, odd) * _multiplier(n, order), n=2 * n, axis=-1)[..., : n + 1]
+
+
+def _multiplier(n: int, order: int) -> np.ndarray:
+    """(i k)^order for k = 0..n, the Nyquist mode dropped for odd orders (numpy)."""
+    mult = (1j * np.arange(n + 1)) ** order
     if order % 2 == 1:
-        mult = mult.at[n].set(0.0)
-    return jnp.fft.irfft(_coefficients(f, odd) * mult, n=2 * n, axis=-1)[..., : n + 1]
+        mult[n] = 0.0
+    return mult
+
+
+def _extended_identity(n: int, odd: bool) -> np.ndarray:
+    """Rows: the 2n-point periodic extensions (``extend``) of the n + 1 unit vectors (numpy)."""
+    eye = np.eye(n + 1)
+    return np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
 
 
 @functools.lru_cache(maxsize=None)
@@ -68,13 +78,8 @@ def derivative_matrix(n: int, odd: bool, order: int = 1) -> np.ndarray:
     2n-point extension, the Nyquist mode dropped for odd orders (its derivative vanishes
     at the nodes).
     """
-    eye = np.eye(n + 1)
-    extended = np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
-    k = np.arange(n + 1)
-    mult = (1j * k) ** order
-    if order % 2 == 1:
-        mult[n] = 0.0
-    return np.fft.irfft(np.fft.rfft(extended, axis=1) * mult, n=2 * n, axis=1)[:, : n + 1].T
+    spectra = np.fft.rfft(_extended_identity(n, odd), axis=1) * _multiplier(n, order)
+    return np.fft.irfft(spectra, n=2 * n, axis=1)[:, : n + 1].T
 
 
 def _series_weights(n: int):
@@ -99,9 +104,7 @@ def evaluate(f, alpha, odd: bool, order: int = 0):
 
 def interpolation_matrix(n: int, alpha: np.ndarray, odd: bool, order: int = 0) -> np.ndarray:
     """Dense matrix M with (M @ f) = d^order f/d alpha^order evaluated at ``alpha`` (numpy, built once)."""
-    eye = np.eye(n + 1)
-    ext = np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
-    coef = np.fft.rfft(ext, axis=1) * _series_weights(n)  # (n+1 basis, n+1 k)
+    coef = np.fft.rfft(_extended_identity(n, odd), axis=1) * _series_weights(n)  # (n+1 basis, n+1 k)
     k = np.arange(n + 1)
     phase = np.exp(1j * k * np.asarray(alpha)[:, None]) * (1j * k) ** order
     return np.real(phase @ coef.T)
@@ -113,9 +116,7 @@ def odd_quadrature_weights(n: int) -> np.ndarray:
     Exact for f = sum_{k<n} b_k sin(k alpha): a Clenshaw-Curtis/Fejer rule in
     x = cos(alpha). Integrands of surface integrals (r ds, r^2 dz, ...) are odd.
     """
-    eye = np.eye(n + 1)
-    ext = np.concatenate([eye, -eye[:, -2:0:-1]], axis=1)
-    coef = np.fft.rfft(ext, axis=1) * _series_weights(n)
+    coef = np.fft.rfft(_extended_identity(n, True), axis=1) * _series_weights(n)
     k = np.arange(1, n + 1)
     integral_of_mode = (np.exp(1j * k * np.pi) - 1.0) / (1j * k)
     w = np.real(coef[:, 1:] @ integral_of_mode)
