@@ -1270,6 +1270,7 @@ _FIELD_HELP = {
     "rtol": "error-controlled steps where > 0: relative local error per step (dt is then the largest step)",
     "atol": "absolute local error per step of the error-controlled steps",
     "max_steps": "attempted steps an error-controlled run may take",
+    "optimise": "compile the stepping program fully optimised (false: quicker compile, slower steps)",
 }
 _DIMENSIONAL_HELP = {
     "nu": "reduced volume", "a": "equivalent radius (3 V / 4 pi)^(1/3)", "mu_e": "outer viscosity",

@@ -161,6 +161,9 @@ class Numerics(eqx.Module):
         then the largest step and min(switch_start * dt, sqrt(atol + rtol)) the first step of
         every pulse segment. rtol = 0 (default): the planned fixed steps above.
     max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
+    optimise: compile the stepping program with XLA's full optimisation (True, default) or
+        quickly (False: ``jaxves.compilation.QUICK``, about 1.6x less compile time and 2x the
+        time per step on the CPU, benchmarks/results/speed.md): for short runs and first looks.
     """
 
     n: int = eqx.field(static=True, default=32)
@@ -182,6 +185,7 @@ class Numerics(eqx.Module):
     rtol: float = eqx.field(static=True, default=0.0)
     atol: float = eqx.field(static=True, default=1e-6)
     max_steps: int = eqx.field(static=True, default=100_000)
+    optimise: bool = eqx.field(static=True, default=True)
 
     def __check_init__(self):
         _check_fields(self)

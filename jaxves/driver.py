@@ -11,13 +11,12 @@ from __future__ import annotations
 import os
 import warnings
 
-import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from . import checkpoint as checkpoints
-from . import adaptive, fieldmodel, outputs
+from . import adaptive, compilation, fieldmodel, outputs
 from ._checks import check_range, require_x64
 from .config import Numerics, Physics
 from .diagnostics import Result
@@ -63,7 +62,7 @@ def _chunks(step_ends: np.ndarray, times: np.ndarray, steps_per_chunk: int, fram
     return out
 
 
-@eqx.filter_jit
+@compilation.jit(quick=True)
 def _start(stepper, shape, level):
     """Initial state, history, node fields and scalars, and the reduced volume (one program)."""
     state, hist, fields = start_fields(stepper, shape, level)
@@ -219,7 +218,7 @@ def _run_adaptive(stepper, drive, numerics, state, hist, t_end, times, record, a
     return state
 
 
-@eqx.filter_jit
+@compilation.stepping
 def _adaptive_chunk(stepper, drive, lim, state, hist, ctrl, t_end, until, save_ts, budget):
     """One chunk of ``_run_adaptive``: (state, hist, ctrl, rows, row_levels, per-step scalars, accepted)."""
     accepted0 = ctrl.accepted

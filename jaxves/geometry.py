@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import spectral
+from . import compilation, spectral
 from ._checks import check_float_array, check_range, is_concrete
 
 
@@ -267,7 +267,7 @@ def with_resolution(shape: Shape, n: int) -> Shape:
     return _resampled_to(shape, n)
 
 
-@functools.partial(jax.jit, static_argnums=1)
+@compilation.jit(quick=True)
 def _resampled_to(shape: Shape, n: int) -> Shape:
     # one compiled program (eager calls would compile every operation on its own: ~1.7 s per fresh process)
     return resample(evaluate_shape(shape, jnp.asarray(spectral.nodes(n))))

@@ -73,7 +73,7 @@ import xarray as xr
 
 from . import outputs, pulses, waveforms
 from ._atomic import replace_atomically
-from .config import PHYSICS_FIELDS
+from .config import FIELD_TYPES, NUMERICS_FIELDS, PHYSICS_FIELDS
 from .diagnostics import Result
 from .units import DimensionalSetup
 
@@ -109,6 +109,7 @@ def _variables() -> dict:
 
 #: the variables of a run's file: {name: (dims, model units, long_name)} (``jaxves.outputs``)
 VARIABLES = _variables()
+_BOOLEAN_NUMERICS = {name for name in NUMERICS_FIELDS if FIELD_TYPES[name] is bool}
 
 
 def cf_attrs(units: str, long_name: str) -> dict:
@@ -299,8 +300,8 @@ def from_dataset(ds):
                     message=str(_get(a, "message")), metadata=json.loads(a["result_metadata"]))
     physics = {k[len("physics_"):]: _get(a, k) for k in a if k.startswith("physics_")}
     numerics = {k[len("numerics_"):]: _get(a, k) for k in a if k.startswith("numerics_")}
-    if "reparametrize" in numerics:
-        numerics["reparametrize"] = bool(numerics["reparametrize"])
+    for name in _BOOLEAN_NUMERICS & numerics.keys():  # netCDF attributes store booleans as integers
+        numerics[name] = bool(numerics[name])
     if str(a["pulse_kind"]) == waveforms.Drive.kind:
         pulse = waveforms.from_spec(json.loads(a["pulse_spec"]))
     else:

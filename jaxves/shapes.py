@@ -68,6 +68,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
+from . import compilation
 from ._checks import check_range, is_concrete, require_x64
 from .config import N_MULTIPLE, RANGES
 from .geometry import Shape, aspect_ratio, spheroid, with_resolution
@@ -334,7 +335,7 @@ def _solver(m: int, q: int, branch: str, tol: float):
             lead_coefficient=y_ng[0],
         )
 
-    return jax.jit(solve)
+    return compilation.jit(solve, quick=True)
 
 
 @functools.lru_cache(maxsize=None)
@@ -363,7 +364,7 @@ def _sampler(m: int, q: int, n: int):
         z = jnp.concatenate([z_half, -z_half[-2::-1]])
         return r, z
 
-    return jax.jit(sample)
+    return compilation.jit(sample, quick=True)
 
 
 # --------------------------------------------------------------------------

@@ -38,7 +38,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import adaptive, electric, fieldmodel, outputs, waveforms
+from . import adaptive, compilation, electric, fieldmodel, outputs, waveforms
 from ._checks import check_range, is_concrete, require_x64
 from .config import Numerics, Physics
 from .geometry import Shape, with_resolution
@@ -231,7 +231,7 @@ def _step_scalars(stepper, state: State, level) -> dict:
                                              stepper.physics.poration))
 
 
-@eqx.filter_jit
+@compilation.stepping
 def advance(stepper, state: State, hist: History, dts, levels, restarts, save_ts, record_steps: bool, group: int):
     """Run the steps (dts, levels, restarts) from (state, hist), with dense output at save_ts.
 
@@ -369,7 +369,7 @@ def step_ramp(pulse, numerics):
     return step_numerics(pulse, numerics).ramp() if is_concrete(pulse.time_scale) else numerics.ramp()
 
 
-@eqx.filter_jit
+@compilation.stepping
 def _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, record_steps, group, total):
     level0 = levels[0]
     state, hist, fields0 = start_fields(stepper, shape, level0)
@@ -382,7 +382,7 @@ def _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, record_steps, gr
     return _solution(stepper, state, fields0, level0, ts, frame_ts, rows, row_levels, steps, taken, jnp.asarray(0))
 
 
-@eqx.filter_jit
+@compilation.stepping
 def _solve_adaptive(stepper, drive, lim, shape, t_end, ts, frame_ts, record_steps):
     """``_solve`` with error-controlled steps (``jaxves.adaptive``)."""
     level0 = adaptive.step_level(drive, jnp.asarray(0.0), jnp.asarray(0.0))

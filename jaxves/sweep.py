@@ -120,7 +120,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 
-from . import __version__, integrate, pulses
+from . import __version__, compilation, integrate, pulses
 from ._checks import require_x64
 from .config import PHYSICS_FIELDS, Numerics, Physics
 from .diagnostics import transition_sequence
@@ -310,9 +310,8 @@ def _batched_fn(numerics: Numerics, unit: bool, batching: str, devices: tuple):
     mesh = Mesh(np.asarray(devices), ("batch",))
     spec = PartitionSpec("batch")
     if len(devices) > 1:
-        fn = jax.jit(jax.shard_map(local, mesh=mesh, in_specs=(spec,), out_specs=spec, check_vma=False))
-    else:
-        fn = jax.jit(local)
+        local = jax.shard_map(local, mesh=mesh, in_specs=(spec,), out_specs=spec, check_vma=False)
+    fn = jax.jit(local, compiler_options=compilation.options(not numerics.optimise))
     entry = (fn, NamedSharding(mesh, spec))
     _COMPILED[key] = entry
     return entry

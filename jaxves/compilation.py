@@ -1,0 +1,65 @@
+"""How jaxves's programs are compiled: XLA's options by kind of program.
+
+A fresh process spends most of its time compiling (benchmarks/results/speed.md): XLA's CPU
+back end optimises every program for speed, which pays off for the stepping program (run
+thousands of times) but not for the programs that run once per run or shape (the
+stress-free shape's Newton solve, its sampling, the t = 0 electrostatics, a resampling).
+
+``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
+LLVM at optimisation level 1. Measured (benchmarks/speed.py, section 1 and 5): the one-off
+programs compile in about half the time; the stepping program compiles about 1.6x faster
+and runs about 2x slower per step, which is why it uses them only when asked
+(``Numerics(optimise=False)``: short runs, first looks, notebooks being edited; it applies to
+``jaxves.solve``, ``jaxves.simulate`` and sweeps).
+
+On other back ends than the CPU the options are XLA's defaults (not measured there).
+"""
+from __future__ import annotations
+
+import functools
+
+import equinox as eqx
+import jax
+import jax.numpy as jnp
+
+QUICK = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+
+
+def options(quick: bool) -> dict | None:
+    """XLA compiler options: ``QUICK`` for a quick compile on the CPU, else None (XLA's defaults)."""
+    return QUICK if quick and jax.default_backend() == "cpu" else None
+
+
+def jit(fn=None, *, quick: bool = False, **jit_kwargs):
+    """``equinox.filter_jit`` of ``fn``; with ``quick``, compiled with ``QUICK`` on the CPU.
+
+    The back end is read at the first call (importing jaxves initialises no back end).
+    """
+    if fn is None:
+        return functools.partial(jit, quick=quick, **jit_kwargs)
+    compiled = {}
+
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        # Inside an enclosing program (a new array is then a tracer) or a transformation (traced
+        # arguments: grad and vmap stage the program too), XLA's defaults: JAX takes compiler options
+        # on top-level programs only.
+        staged = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((jnp.zeros(()), args, kwargs)))
+        key = None if staged else jax.default_backend()
+        if key not in compiled:
+            compiled[key] = eqx.filter_jit(fn, compiler_options=None if staged else options(quick), **jit_kwargs)
+        return compiled[key](*args, **kwargs)
+
+    return call
+
+
+def stepping(fn):
+    """A program whose first argument is a ``Stepper``: compiled optimised unless its
+    ``numerics.optimise`` is False (then ``QUICK``)."""
+    optimised, quick = jit(fn), jit(fn, quick=True)
+
+    @functools.wraps(fn)
+    def call(stepper, *args, **kwargs):
+        return (optimised if stepper.numerics.optimise else quick)(stepper, *args, **kwargs)
+
+    return call
