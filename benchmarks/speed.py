@@ -16,7 +16,9 @@ folder):
 3. the stages of one step: ``benchmarks/profile_step.py --n 32`` of each tree, on one core;
 4. sweep throughput: ``jaxves.sweep.run_sweep`` of 16 UP members (beta x width)
    at n = 24, dt = 0.05, t_end = 44 on 2 host devices; the second sweep (compiled)
-   gives simulations per hour of wall time.
+   gives simulations per hour of wall time;
+5. measurements 1 and 2 in this tree with ``Numerics(optimise=False)`` (the stepping
+   program compiled with ``jaxves.compilation.QUICK``).
 
     python benchmarks/speed.py --before e348a73      # -> benchmarks/results/speed.md / .json
 """
@@ -37,11 +39,12 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 COMPILE_LOG = re.compile(r"Finished (tracing|jaxpr to MLIR module conversion|XLA compilation) (?:of )?(?:jit\()?(\w+)\)?"
                          r"(?: for jit)? in ([0-9.e-]+) sec")
+QUICK_KINDS = ("fresh-quick", "step-quick")  # this tree with Numerics(optimise=False)
 PHASES = {"tracing": "trace", "jaxpr to MLIR module conversion": "lower", "XLA compilation": "compile"}
 
 
 # ----------------------------------------------------------------------------- children (one tree each)
-def _child_fresh():
+def _child_fresh(optimise=True):
     """Measurement 1 (this process is fresh): seconds from start and per-program compile times."""
     import logging
 
@@ -69,7 +72,7 @@ def _child_fresh():
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
     shaped = time.perf_counter()
     result = jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0,
-                             numerics=jaxves.Numerics(n=24, dt=0.05), throw=False)
+                             numerics=jaxves.Numerics(n=24, dt=0.05, optimise=optimise), throw=False)
     ar = float(np.asarray(result.aspect_ratio)[-1])
     done = time.perf_counter()
     programs = {}
@@ -79,7 +82,7 @@ def _child_fresh():
                 programs=programs)
 
 
-def _child_step():
+def _child_step(optimise=True):
     """Measurement 2: CPU ms per step of the second DC beta = 2 run at n = 32, dt = 0.025, on one core."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})  # XLA's runtime thread too: CPU = wall
     import jax
@@ -95,7 +98,7 @@ def _child_step():
 
     preset = presets.get("dc-beta2")
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
-    numerics = jaxves.Numerics(n=32, dt=0.025)
+    numerics = jaxves.Numerics(n=32, dt=0.025, optimise=optimise)
 
     def run():
         return jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0, numerics=numerics, throw=False)
@@ -137,7 +140,10 @@ def _child_sweep(out_dir):
 
 
 def child(kind, out_dir):
-    result = _child_sweep(out_dir) if kind == "sweep" else dict(fresh=_child_fresh, step=_child_step)[kind]()
+    if kind == "sweep":
+        result = _child_sweep(out_dir)
+    else:  # "-quick": Numerics(optimise=False), this tree only
+        result = dict(fresh=_child_fresh, step=_child_step)[kind.split("-")[0]](optimise=not kind.endswith("-quick"))
     print("RESULT " + json.dumps(result))
 
 
@@ -185,6 +191,12 @@ def measure(trees, repeats, scratch):
                 os.makedirs(out_dir)
                 results[label][kind].append(run_child(tree, kind, out_dir))
                 print(f"{label} {kind} {k}: {json.dumps(results[label][kind][-1])[:300]}", flush=True)
+    for kind in QUICK_KINDS:
+        results["after"][kind] = []
+        for k in range(repeats):
+            out_dir = os.path.join(scratch, f"after-{kind}-{k}")
+            os.makedirs(out_dir)
+            results["after"][kind].append(run_child(trees["after"], kind, out_dir))
     for label, tree in trees.items():
         out_dir = os.path.join(scratch, f"{label}-stages")
         os.makedirs(out_dir)
@@ -259,6 +271,23 @@ def report(results, before, command):
     lines += table(rows)
     diff = max(abs(x - y) for x, y in zip(wa["final_aspect_ratio"], wb["final_aspect_ratio"]))
     lines += ["", f"Largest difference of the 16 members' final aspect ratios, after against before: {diff:.1e}."]
+    fq, sq = best(a["fresh-quick"], "process_wall"), best(a["step-quick"], "ms_per_step")
+    lines += ["", "## 5. The stepping program compiled quickly: Numerics(optimise=False), this tree", "",
+              "Measurements 1 and 2 again with the stepping program compiled with jaxves.compilation.QUICK "
+              "(the one-off programs use it in both columns).", ""]
+    rows = [["", "optimise=True", "optimise=False", "False / True"]]
+    for key, name in (("process_wall", "1. Python start to result, wall s"),
+                      ("simulate", "1. simulate (compile + run), wall s")):
+        rows.append([name, f"{fa[key]:.2f}", f"{fq[key]:.2f}", f"{fq[key] / fa[key]:.2f}"])
+    rows += [["1. advance: trace / lower / compile s",
+              *(" / ".join(f"{f['programs']['advance'][p]:.2f}" for p in ("trace", "lower", "compile"))
+                for f in (fa, fq)), ""],
+             ["2. CPU ms per step", f"{sa['ms_per_step']:.3f}", f"{sq['ms_per_step']:.3f}",
+              f"{sq['ms_per_step'] / sa['ms_per_step']:.2f}"],
+             ["2. first call CPU s (compile + run)", f"{sa['first_cpu']:.2f}", f"{sq['first_cpu']:.2f}",
+              f"{sq['first_cpu'] / sa['first_cpu']:.2f}"],
+             ["final aspect ratios, diff", "", "", f"{abs(fq['ar'] - fa['ar']):.1e} / {abs(sq['ar'] - sa['ar']):.1e}"]]
+    lines += table(rows)
     return "\n".join(lines) + "\n"
 
 
@@ -267,7 +296,7 @@ def main(argv=None):
     parser.add_argument("--before", default="e348a73", help="git revision to compare with")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--out", default=os.path.join(HERE, "results", "speed"))
-    parser.add_argument("--child", choices=("fresh", "step", "sweep"))
+    parser.add_argument("--child", choices=("fresh", "step", "sweep") + QUICK_KINDS)
     parser.add_argument("--out-dir")
     args = parser.parse_args(argv)
     if args.child:
