@@ -44,6 +44,11 @@ PHASES = {"tracing": "trace", "jaxpr to MLIR module conversion": "lower", "XLA c
 
 
 # ----------------------------------------------------------------------------- children (one tree each)
+def _quick(optimise):
+    """The Numerics keyword of a quick stepping program (none when optimised: the earlier tree lacks it)."""
+    return {} if optimise else dict(optimise=False)
+
+
 def _child_fresh(optimise=True):
     """Measurement 1 (this process is fresh): seconds from start and per-program compile times."""
     import logging
@@ -72,7 +77,7 @@ def _child_fresh(optimise=True):
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
     shaped = time.perf_counter()
     result = jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0,
-                             numerics=jaxves.Numerics(n=24, dt=0.05, optimise=optimise), throw=False)
+                             numerics=jaxves.Numerics(n=24, dt=0.05, **_quick(optimise)), throw=False)
     ar = float(np.asarray(result.aspect_ratio)[-1])
     done = time.perf_counter()
     programs = {}
@@ -98,7 +103,7 @@ def _child_step(optimise=True):
 
     preset = presets.get("dc-beta2")
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
-    numerics = jaxves.Numerics(n=32, dt=0.025, optimise=optimise)
+    numerics = jaxves.Numerics(n=32, dt=0.025, **_quick(optimise))
 
     def run():
         return jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0, numerics=numerics, throw=False)
