@@ -54,6 +54,16 @@ sweep should need similar step counts.
 Every segment starts with graded steps (``Numerics.switch_start``,
 ``switch_window``), exactly as in a single run.
 
+With error-controlled steps (``Numerics(rtol > 0)``, ``jaxves.adaptive``) every
+member takes its own steps instead, as its single run would: the members' pulses
+travel as one Pulse of per-member switch times and levels (padded with switches
+after t_end that keep the last level), each member's steps land on its own
+switches, and its per-step outputs fill up to numerics.max_steps rows. Under
+``lax.map`` (the CPU default) a member costs its own steps; under ``vmap`` the
+batch runs until its slowest member ends. The file's ``steps`` and ``dt_max``
+are then the steps taken and the largest one (benchmarks/adaptive_sweep.py
+measures throughput and error against the fixed steps).
+
 Batching and devices
 --------------------
 Inside a chunk the members are mapped with ``jax.vmap`` or ``jax.lax.map``
@@ -273,34 +283,39 @@ def _device_memory_bytes() -> float:
 _COMPILED = {}
 
 
-def _member_run(inputs, numerics, unit):
-    """One member through ``jaxves.solve``: inputs = (r0, z0, physics, dts, levels, restarts) -> summary arrays.
+def _member_run(inputs, numerics, unit, t_end):
+    """One member through ``jaxves.solve`` -> summary arrays. inputs = (r0, z0, physics, dts, levels,
+    restarts) with fixed steps, (r0, z0, physics, pulse) with error-controlled steps (to t_end).
 
     unit (static): every member has lam == 1, checked on the host; lam is then made a
     concrete 1 so that the step skips the double layer (solve takes the general path
     for a traced lam)."""
-    r0, z0, physics, dts, levels, restarts = inputs
+    r0, z0, physics, *drive = inputs
     if unit:
         physics = eqx.tree_at(lambda p: p.lam, physics, 1.0)
-    steps = dts.shape[-1]
-    sol = solve(Shape(r0, z0), physics, StepPlan(dts, levels, restarts), jnp.sum(dts), numerics, SaveAt(steps=True),
-                n_steps=(steps,), checkpoint_every=steps)
+    if numerics.adaptive:
+        sol = solve(Shape(r0, z0), physics, drive[0], t_end, numerics, SaveAt(steps=True))
+    else:
+        dts, levels, restarts = drive
+        steps = dts.shape[-1]
+        sol = solve(Shape(r0, z0), physics, StepPlan(dts, levels, restarts), jnp.sum(dts), numerics,
+                    SaveAt(steps=True), n_steps=(steps,), checkpoint_every=steps)
     state = sol.state
     out = {k: sol.steps[k] for k in ("t", "aspect_ratio", "pole_ratio", "area", "volume")}
     out.update(status=state.status, fail_time=state.fail_time, t_reached=state.t, r=state.r, z=state.z)
     return out
 
 
-def _batched_fn(numerics: Numerics, unit: bool, batching: str, devices: tuple):
+def _batched_fn(numerics: Numerics, unit: bool, t_end: float, batching: str, devices: tuple):
     """jit(shard_map(map or vmap of one member)) over a 1-D mesh of ``devices`` (cached)."""
-    key = (tuple(getattr(numerics, f.name) for f in dataclasses.fields(numerics)), unit, batching,
+    key = (tuple(getattr(numerics, f.name) for f in dataclasses.fields(numerics)), unit, t_end, batching,
            tuple(d.id for d in devices))
     if key in _COMPILED:
         return _COMPILED[key]
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     def member(inputs):
-        return _member_run(inputs, numerics, unit)
+        return _member_run(inputs, numerics, unit, t_end)
 
     def local(inputs):
         if batching == "vmap":
@@ -340,8 +355,9 @@ def _to_host(tree):
 # ----------------------------------------------------------------------------
 # post-processing of one chunk (numpy)
 # ----------------------------------------------------------------------------
-def _summarise(raw: dict, i: int, init: dict, series_t: np.ndarray) -> dict:
-    """Per-member summary from the raw batch output (member i)."""
+def _summarise(raw: dict, i: int, init: dict, series_t: np.ndarray, adaptive: bool) -> dict:
+    """Per-member summary from the raw batch output (member i); with error-controlled steps (adaptive)
+    also the steps taken and the largest (fixed steps: planned, in the store from the start)."""
     t = np.concatenate([[0.0], raw["t"][i]])
     ar = np.concatenate([[init["aspect_ratio"]], raw["aspect_ratio"][i]])
     pr = np.concatenate([[init["pole_ratio"]], raw["pole_ratio"][i]])
@@ -360,7 +376,8 @@ def _summarise(raw: dict, i: int, init: dict, series_t: np.ndarray) -> dict:
     ser_ar[late] = np.nan
     ser_pr[late] = np.nan
     final_ar = float(arf[-1]) if arf.size else np.nan
-    return dict(
+    taken = dict(steps=t.size - 1, dt_max=float(np.max(np.diff(t), initial=0.0))) if adaptive else {}
+    return dict(**taken,
         status=status, fail_time=float(raw["fail_time"][i]), t_reached=t_reached,
         sequence=transition_sequence(arf), sequence_pole=transition_sequence(prf),
         final_kind=("prolate" if final_ar >= 1.0 else "oblate") if np.isfinite(final_ar) else "",
@@ -434,7 +451,6 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
     Raises:
         ValueError for bad input or a file from a different sweep; TypeError without float64.
     """
-    numerics.require_fixed_steps("sweeps (members share one planned step schedule)")
     require_x64()
     t_end, batching, devices = _checked_settings(base_physics, numerics, t_end, batching, devices)
     plan = _plan_members(base_physics, make_pulse, grid, product, t_end, numerics, shape, branch, series_dt)
@@ -487,7 +503,8 @@ class _SweepPlan:
     physics: Physics  # the same, as a Physics of array leaves
     unit: bool  # every member has lam == 1
     pulses: list
-    dts: np.ndarray  # step sizes (members, steps), padded with dt = 0
+    drives: pulses.Pulse | None  # error-controlled steps: the pulses as one Pulse of (members, ...) leaves
+    dts: np.ndarray  # step sizes (members, steps), padded with dt = 0 (steps = 0 with error-controlled steps)
     levels: np.ndarray  # field levels of those steps
     restarts: np.ndarray  # True on the first step of each pulse segment
     steps: list  # real (unpadded) steps per member
@@ -501,8 +518,9 @@ class _SweepPlan:
 
     @property
     def length(self) -> int:
-        """Steps of every member's padded schedule (the compiled step count)."""
-        return self.dts.shape[1]
+        """Steps of every member's padded schedule (the compiled step count; numerics.max_steps, the
+        attempted steps' budget, with error-controlled steps)."""
+        return self.numerics.max_steps if self.numerics.adaptive else self.dts.shape[1]
 
 
 def _plan_members(base_physics, make_pulse, grid, product, t_end, numerics, shape, branch, series_dt):
@@ -511,13 +529,18 @@ def _plan_members(base_physics, make_pulse, grid, product, t_end, numerics, shap
     phys_names = [k for k in params if k in PHYSICS_FIELDS]
     pulse_names = [k for k in params if k not in PHYSICS_FIELDS]
     values, physics = _member_physics(base_physics, params, phys_names)
-    pulse_list = [make_pulse(**{k: float(params[k][i]) for k in pulse_names}) for i in range(len(values["nu"]))]
-    dts, levels, restarts, steps = _stacked_schedules(pulse_list, t_end, numerics)
+    m = len(values["nu"])
+    pulse_list = [make_pulse(**{k: float(params[k][i]) for k in pulse_names}) for i in range(m)]
+    if numerics.adaptive:
+        drives, (dts, levels, restarts), steps = _stacked_pulses(pulse_list, t_end), np.zeros((3, m, 0)), [0] * m
+    else:
+        drives = None
+        dts, levels, restarts, steps = _stacked_schedules(pulse_list, t_end, numerics)
     r0, z0, init = _initial_shapes(shape, branch, values["nu"], numerics.n)
     return _SweepPlan(
         params=params, grid_shape=grid_shape, product=product, phys_names=phys_names, pulse_names=pulse_names,
         physics_values=values, physics=physics, unit=bool(np.all(values["lam"] == 1.0)), pulses=pulse_list,
-        dts=dts, levels=levels, restarts=restarts, steps=steps, r0=r0, z0=z0, init=init,
+        drives=drives, dts=dts, levels=levels, restarts=restarts, steps=steps, r0=r0, z0=z0, init=init,
         start=branch if shape is None else "given shape", numerics=_resolved_numerics(r0, z0, numerics),
         t_end=t_end, series_t=_series_times(t_end, series_dt))
 
@@ -543,6 +566,27 @@ def _stacked_schedules(pulse_list, t_end, numerics):
     dts, levels, restarts = (np.stack(arrays) for arrays in zip(*[member_schedule(p, t_end, numerics, length)[:3]
                                                                    for p in pulse_list]))
     return dts, levels, restarts, steps
+
+
+def _stacked_pulses(pulse_list, t_end):
+    """The members' pulses as one Pulse of (members, k) switch times and (members, k + 1) levels, for
+    error-controlled steps: k the most switches of any member, the others' padded with switches after
+    t_end (2 t_end, 3 t_end, ...) that keep their last level. ValueError unless every member's pulse is
+    a piecewise-constant jaxves.pulses.Pulse with one rise time (a static part of the program)."""
+    if not all(isinstance(p, pulses.Pulse) for p in pulse_list):
+        raise ValueError("sweeps with error-controlled steps (numerics.rtol > 0) take piecewise-constant pulses "
+                         "(jaxves.pulses.Pulse); run waveforms with fixed steps (rtol = 0)")
+    rises = sorted({p.rise_time for p in pulse_list})
+    if len(rises) > 1:
+        raise ValueError(f"sweeps with error-controlled steps need one rise_time for every member, got {rises}")
+    k = max(int(np.size(p.switch_times)) for p in pulse_list)
+    times, levels = [], []
+    for p in pulse_list:
+        s, lv = np.asarray(p.switch_times, np.float64), np.asarray(p.levels, np.float64)
+        times.append(np.concatenate([s, t_end * np.arange(2, 2 + k - s.size)]))
+        levels.append(np.concatenate([lv, np.full(k - s.size, lv[-1])]))
+    template = pulses.Pulse(times[0], levels[0], rises[0], "schedule")
+    return eqx.tree_at(lambda q: (q.switch_times, q.levels), template, (np.stack(times), np.stack(levels)))
 
 
 def _initial_shapes(shape, branch, nus, n):
@@ -646,7 +690,7 @@ def _new_store(plan: _SweepPlan) -> dict:
         store[name] = np.full((m, width), np.nan)
     store["pulse"] = np.asarray([p.describe() for p in plan.pulses], dtype=object)
     store["steps"] = np.asarray(plan.steps, dtype=np.int32)
-    store["dt_max"] = plan.dts.max(axis=1)
+    store["dt_max"] = plan.dts.max(axis=1, initial=np.nan if plan.numerics.adaptive else 0.0)
     return store
 
 
@@ -691,7 +735,8 @@ class _SweepFile:
     def record(self, raw: dict, members: np.ndarray, chunk_id: int):
         """Store the summaries of one chunk (``raw``: its batch output, row j for member members[j])."""
         for j, i in enumerate(members):
-            summary = _summarise(raw, j, {k: v[i] for k, v in self.plan.init.items()}, self.plan.series_t)
+            summary = _summarise(raw, j, {k: v[i] for k, v in self.plan.init.items()}, self.plan.series_t,
+                                 self.plan.numerics.adaptive)
             for k, v in summary.items():
                 self.store[k][i] = v
             self.store["done"][i] = 1
@@ -715,7 +760,7 @@ class _SweepFile:
 def _run_chunks(results: _SweepFile, batching, devices, chunk_size, max_chunks, on_chunk, progress):
     """Compute the members not yet done, chunk_size at a time (at most max_chunks chunks), saving after each."""
     plan, store = results.plan, results.store
-    fn, sharding = _batched_fn(plan.numerics, plan.unit, batching, devices)
+    fn, sharding = _batched_fn(plan.numerics, plan.unit, plan.t_end, batching, devices)
     todo = np.nonzero(store["done"] == 0)[0]
     chunk_base = int(store["chunk"].max()) + 1
     planned = todo if max_chunks is None else todo[:max_chunks * chunk_size]
@@ -757,9 +802,13 @@ def _check_same_chunks(fingerprint, batching, devices, chunk_size, planned, chun
 
 
 def _chunk_inputs(plan: _SweepPlan, members: np.ndarray, chunk_size: int):
-    """(r0, z0, physics, dts, levels, restarts) of ``members``, padded to chunk_size with copies of the last one."""
+    """(r0, z0, physics, dts, levels, restarts), or (r0, z0, physics, pulses) with error-controlled steps,
+    of ``members``, padded to chunk_size with copies of the last one."""
     padded = np.concatenate([members, np.full(chunk_size - len(members), members[-1])])
-    physics = jax.tree.map(lambda x: jnp.asarray(np.asarray(x)[padded]), plan.physics)
+    physics, drive = (jax.tree.map(lambda x: jnp.asarray(np.asarray(x)[padded]), tree)
+                      for tree in (plan.physics, plan.drives))
+    if plan.numerics.adaptive:
+        return plan.r0[padded], plan.z0[padded], physics, drive
     return (plan.r0[padded], plan.z0[padded], physics, plan.dts[padded], plan.levels[padded],
             plan.restarts[padded])
 

@@ -199,3 +199,29 @@ def test_command_line_sweep_equals_the_api_and_draws_the_maps(reference, tmp_pat
     order = [int(np.flatnonzero((ds["beta"].values == b) & (ds["width"].values == w))[0])
              for b, w in zip(mine["beta"].values, mine["width"].values)]
     _assert_same(mine, ds.isel(member=order), tol=1e-12)
+
+
+def test_error_controlled_members_equal_their_own_runs(tmp_path):
+    """numerics.rtol > 0: each member takes its own error-controlled steps (its pulse padded with switches
+    after t_end, sweep._stacked_pulses), so it reproduces its own unbatched run: DC (no switch) beside
+    UP (one switch) in one chunk; the steps taken and the largest step recorded per member."""
+    numerics = jaxves.Numerics(n=16, dt=0.5, rtol=1e-5, atol=1e-5, max_steps=400)
+
+    def make_pulse(width):
+        return pulses.dc() if width == 0 else pulses.unipolar(width)
+
+    grid = {"width": np.array([0.0, 0.78])}
+    ds = sweep.run_sweep(BASE, make_pulse, grid, T_END, numerics, str(tmp_path / "adaptive.nc"), chunk_size=2)
+    shape = jaxves.initial_shape(0.9, 16)
+    for i, width in enumerate(grid["width"]):
+        sol = jaxves.solve(shape, BASE, make_pulse(width), T_END, numerics, jaxves.SaveAt(steps=True))
+        assert int(ds["status"][i]) == 0 and int(ds["steps"][i]) == int(sol.steps_taken)
+        np.testing.assert_allclose(ds["final_r"][i].values, np.asarray(sol.state.r), rtol=0, atol=1e-10)
+        t = np.asarray(sol.steps["t"])
+        # the controller's steps follow its error estimate, a difference of fields ~1e-13 apart in the batch
+        # and the single run, so ~1e-13 / atol = 1e-8 relative (1.7e-8 measured in dt)
+        assert float(ds["dt_max"][i]) == pytest.approx(np.nanmax(np.diff(np.concatenate([[0.0], t]))), rel=1e-6)
+    assert int(ds["steps"][0]) != int(ds["steps"][1])  # the switch-off takes its own steps
+    with pytest.raises(ValueError, match="one rise_time"):
+        sweep.run_sweep(BASE, lambda width: pulses.unipolar(width, rise_time=width), grid, T_END, numerics,
+                        str(tmp_path / "rise.nc"))
