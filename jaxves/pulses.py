@@ -161,6 +161,18 @@ class Pulse(eqx.Module):
         """k + 1, the number of constant-level segments."""
         return self.n_switches + 1
 
+    def padded(self, count: int, t_end) -> Pulse:
+        """The same amplitude on [0, t_end] with ``count`` >= k switches (kind 'schedule'): the extra
+        switches, at 2T, 3T, ... with T = max(t_end, last switch), keep the last level. Pulses padded
+        to one count share one compiled error-controlled program and stack into one batched Pulse."""
+        extra = int(count) - self.n_switches
+        if extra < 0:
+            raise ValueError(f"padded: count = {count} is below the pulse's {self.n_switches} switches")
+        after = jnp.max(jnp.append(self.switch_times, jnp.asarray(t_end, self.switch_times.dtype)))
+        times = jnp.concatenate([self.switch_times, after * jnp.arange(2.0, 2.0 + extra)])
+        levels = jnp.concatenate([self.levels, jnp.broadcast_to(self.levels[-1], (extra,))])
+        return Pulse(times, levels, self.rise_time, "schedule")
+
     # -- amplitude ------------------------------------------------------------
     def amplitude(self, t):
         """e(t), vectorised over t (any shape).  Right-continuous at switches;

@@ -44,8 +44,13 @@ from .config import Numerics, Physics
 from .geometry import Shape, with_resolution
 from .integrate import (STATUS_MESSAGES, STATUS_OK, State, StepFields, initial_state, make_step, relabelled_history,
                         resolve_symmetry)
+from .pulses import Pulse
 
 __all__ = ["SaveAt", "Solution", "solve", "plan_steps"]
+
+#: switches every piecewise-constant pulse is padded to for error-controlled steps (``Pulse.padded``):
+#: DC, UP, BP and two-step pulses then share one compiled program
+ADAPTIVE_SWITCHES = 2
 
 
 class SaveAt(eqx.Module):
@@ -340,6 +345,8 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     ts = _times(saveat.ts, "ts", t_end, t_end)
     frame_ts = _times(saveat.frames, "frames", t_end, np.zeros(0))
     if numerics.adaptive:
+        if isinstance(pulse, Pulse):  # one compiled program for DC, UP, BP and two-step pulses
+            pulse = pulse.padded(max(pulse.n_switches, ADAPTIVE_SWITCHES), t_end)
         sol = _solve_adaptive(make_step(physics, numerics, omega=omega), pulse, adaptive.limits(pulse, numerics), shape,
                               t_end, ts, frame_ts, saveat.steps)
         return _thrown(sol) if throw else sol

@@ -130,7 +130,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.experimental import multihost_utils
 
-from . import __version__, compilation, integrate, pulses
+from . import __version__, compilation, integrate, pulses, solver
 from ._checks import require_x64
 from .config import PHYSICS_FIELDS, Numerics, Physics
 from .diagnostics import transition_sequence
@@ -570,23 +570,18 @@ def _stacked_schedules(pulse_list, t_end, numerics):
 
 def _stacked_pulses(pulse_list, t_end):
     """The members' pulses as one Pulse of (members, k) switch times and (members, k + 1) levels, for
-    error-controlled steps: k the most switches of any member, the others' padded with switches after
-    t_end (2 t_end, 3 t_end, ...) that keep their last level. ValueError unless every member's pulse is
-    a piecewise-constant jaxves.pulses.Pulse with one rise time (a static part of the program)."""
+    error-controlled steps: each ``Pulse.padded`` to k switches (the most of any member, at least
+    ``solver.ADAPTIVE_SWITCHES``, as its own run pads it). ValueError unless every member's pulse is a
+    piecewise-constant jaxves.pulses.Pulse with one rise time (a static part of the program)."""
     if not all(isinstance(p, pulses.Pulse) for p in pulse_list):
         raise ValueError("sweeps with error-controlled steps (numerics.rtol > 0) take piecewise-constant pulses "
                          "(jaxves.pulses.Pulse); run waveforms with fixed steps (rtol = 0)")
     rises = sorted({p.rise_time for p in pulse_list})
     if len(rises) > 1:
         raise ValueError(f"sweeps with error-controlled steps need one rise_time for every member, got {rises}")
-    k = max(int(np.size(p.switch_times)) for p in pulse_list)
-    times, levels = [], []
-    for p in pulse_list:
-        s, lv = np.asarray(p.switch_times, np.float64), np.asarray(p.levels, np.float64)
-        times.append(np.concatenate([s, t_end * np.arange(2, 2 + k - s.size)]))
-        levels.append(np.concatenate([lv, np.full(k - s.size, lv[-1])]))
-    template = pulses.Pulse(times[0], levels[0], rises[0], "schedule")
-    return eqx.tree_at(lambda q: (q.switch_times, q.levels), template, (np.stack(times), np.stack(levels)))
+    count = max([p.n_switches for p in pulse_list] + [solver.ADAPTIVE_SWITCHES])
+    padded = [p.padded(count, t_end) for p in pulse_list]
+    return jax.tree.map(lambda *leaves: np.stack([np.asarray(x) for x in leaves]), *padded)
 
 
 def _initial_shapes(shape, branch, nus, n):

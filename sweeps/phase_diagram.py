@@ -17,6 +17,7 @@ t_end = 44), maps over beta and w / t_m (t_m = 10.5):
 
     python sweeps/phase_diagram.py                         # defaults: 24 x 24 per pulse, n = 24, dt = 0.05
     python sweeps/phase_diagram.py --nbeta 8 --nwidth 8 --tag _pilot --candidates 16:0.2 24:0.1
+    python sweeps/phase_diagram.py --pulses bp --rtol 1e-6 --dt 0.5 --tag _adaptive   # error-controlled steps
 
 Resumable: rerunning the same command continues the sweep files.
 """
@@ -104,9 +105,10 @@ def pick_check_points(ds, k: int, n_failed: int = 2):
 
 
 def figure(ds, label, t_m, path):
-    n, dt = ds.attrs["numerics_n"], ds.attrs["numerics_dt"]
+    n, dt, rtol = ds.attrs["numerics_n"], ds.attrs["numerics_dt"], float(ds.attrs.get("numerics_rtol", 0.0))
+    steps = f"rtol = {rtol:g}" if rtol else f"dt = {dt}"
     plot.pulse_phase_maps(ds, label, t_m, title=f"nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, stress-free prolate "
-                                                 f"start; n = {n}, dt = {dt}").savefig(path, dpi=150)
+                                                 f"start; n = {n}, {steps}").savefig(path, dpi=150)
 
 
 def main(argv=None):
@@ -120,6 +122,8 @@ def main(argv=None):
     p.add_argument("--n", type=int, default=sweep.MAP_N)
     p.add_argument("--dt", type=float, default=sweep.MAP_DT)
     p.add_argument("--t-end", type=float, default=sweep.MAP_T_END)
+    p.add_argument("--rtol", type=float, default=0.0,
+                   help="error-controlled steps (rtol = atol; --dt is then the largest step); 0: fixed steps of --dt")
     p.add_argument("--check", type=parse_resolution, default=(32, 0.025), help="reference resolution N:DT")
     p.add_argument("--candidates", type=parse_resolution, nargs="*", default=[],
                    help="further resolutions N:DT evaluated on the check points")
@@ -135,12 +139,12 @@ def main(argv=None):
     t_m = float(physics.t_m)
     grid = {"beta": np.linspace(*args.beta_range, args.nbeta),
             "width": np.linspace(args.width_range_tm[0] * t_m, args.width_range_tm[1] * t_m, args.nwidth)}
-    numerics = jaxves.Numerics(n=args.n, dt=args.dt)
+    numerics = jaxves.Numerics(n=args.n, dt=args.dt, rtol=args.rtol, atol=args.rtol or 1e-6)
     started = time.time()
     summary = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.node(),
                    cpu_count=os.cpu_count(), command="python sweeps/phase_diagram.py " + " ".join(sys.argv[1:] if argv is None else argv),
                    physics=dict(nu=0.9, chi=0.01, sigma_r=0.1, lam=1.0, t_m=t_m), t_end=args.t_end,
-                   resolution=dict(n=args.n, dt=args.dt), grid=dict(nbeta=args.nbeta, nwidth=args.nwidth,
+                   resolution=dict(n=args.n, dt=args.dt, rtol=args.rtol), grid=dict(nbeta=args.nbeta, nwidth=args.nwidth,
                                                                     beta=list(args.beta_range),
                                                                     width_over_tm=list(args.width_range_tm)),
                    pulses={})
@@ -235,7 +239,10 @@ def markdown(s) -> str:
              f"Physics: nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, t_m = {s['physics']['t_m']}, stress-free "
              f"prolate start, t_end = {s['t_end']}. Grid: {s['grid']['nbeta']} beta in {s['grid']['beta']} x "
              f"{s['grid']['nwidth']} widths w / t_m in {s['grid']['width_over_tm']}. Resolution of the maps: "
-             f"n = {s['resolution']['n']}, dt = {s['resolution']['dt']}.", "",
+             f"n = {s['resolution']['n']}, " + (f"error-controlled steps rtol = atol = {s['resolution']['rtol']:g} "
+                                                 f"(largest step {s['resolution']['dt']})"
+                                                 if s['resolution'].get('rtol') else f"dt = {s['resolution']['dt']}")
+             + ".", "",
              "Categories are `sequence/final shape` (sequence of the total-height aspect ratio crossing 1, "
              "hysteresis 1e-3; final shape at t_end); `failed` = integrator status != 0.", "",
              "Resolution choice: the pilot of the first version (`sweeps/results/phase_summary_pilot.md`) "

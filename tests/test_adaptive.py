@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import jaxves
-from jaxves import design, inference, pulses, sweep, units
+from jaxves import design, inference, pulses, units
 from jaxves.integrate import STATUS_STEPS
 
 N = 16
@@ -55,6 +55,30 @@ def test_steps_land_on_the_switch_and_on_t_end():
     steps = np.diff(np.concatenate([[0.0], t]))
     assert np.all(steps > 0) and np.all(steps <= 0.5 + 1e-12)
     assert np.max(steps[1:] / steps[:-1]) <= 2.0 + 1e-9  # growth bound of variable-step BDF2
+
+
+def test_pulse_kinds_share_one_compiled_program(caplog):
+    """Pulses padded to solver.ADAPTIVE_SWITCHES switches (Pulse.padded): DC, UP and BP runs compile
+    the error-controlled program at most once between them (once per kind without the padding), and
+    the padding leaves the amplitude on [0, t_end] unchanged."""
+    import logging
+
+    kinds = (pulses.dc(), pulses.unipolar(2.0), pulses.bipolar(1.0, 1.0))
+    t = np.linspace(0.0, 2.0, 201)
+    for pulse in kinds:
+        np.testing.assert_array_equal(pulse.padded(2, 2.0).amplitude(t), pulse.amplitude(t))
+    numerics = jaxves.Numerics(n=N, dt=0.5, rtol=1e-4, atol=1e-4, max_steps=300)
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.DEBUG, logger="jax"):
+            for pulse in kinds:
+                assert int(jaxves.solve(SHAPE, PHYSICS, pulse, 2.0, numerics).status) == 0
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    compiles = [r for r in caplog.records if "XLA compilation" in r.getMessage() and "_solve_adaptive" in r.getMessage()]
+    assert len(compiles) <= 1
+    with pytest.raises(ValueError, match="count = 1 is below"):
+        pulses.bipolar(1.0, 1.0).padded(1, 2.0)
 
 
 def test_vmap_members_step_independently():
@@ -124,11 +148,9 @@ def test_simulate_in_chunks_takes_the_steps_of_solve():
                                sol.ys["aspect_ratio"], rtol=0, atol=1e-8)
 
 
-def test_entry_points_with_planned_steps_refuse_tolerances_before_compiling(tmp_path):
+def test_entry_points_with_planned_steps_refuse_tolerances_before_compiling():
     numerics = jaxves.Numerics(n=N, rtol=1e-4)
     with pytest.raises(ValueError, match="rtol"):
         design.experiment(PHYSICS, PULSE, T_END, numerics)
-    with pytest.raises(ValueError, match="rtol"):
-        sweep.run_sweep(PHYSICS, lambda p: PULSE, {"beta": [1.0, 2.0]}, T_END, numerics, str(tmp_path / "s.nc"))
     with pytest.raises(ValueError, match="rtol"):
         inference.Setting(units.seed_typical(sigma_e=1e-4, E0=1e5), 0.9, PULSE, numerics)
