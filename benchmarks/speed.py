@@ -18,7 +18,8 @@ folder):
    at n = 24, dt = 0.05, t_end = 44 on 2 host devices; the second sweep (compiled)
    gives simulations per hour of wall time;
 5. measurements 1 and 2 in this tree with ``Numerics(optimise=False)`` (the stepping
-   program compiled with ``jaxves.compilation.QUICK``).
+   program compiled with ``jaxves.compilation.QUICK``); measurement 4 in this tree with
+   error-controlled steps (rtol = 1e-6).
 
     python benchmarks/speed.py --before e348a73      # -> benchmarks/results/speed.md / .json
 """
@@ -40,6 +41,7 @@ ROOT = os.path.dirname(HERE)
 COMPILE_LOG = re.compile(r"Finished (tracing|jaxpr to MLIR module conversion|XLA compilation) (?:of )?(?:jit\()?(\w+)\)?"
                          r"(?: for jit)? in ([0-9.e-]+) sec")
 QUICK_KINDS = ("fresh-quick", "step-quick")  # this tree with Numerics(optimise=False)
+AFTER_KINDS = QUICK_KINDS + ("sweep-adaptive",)  # measured in this tree only
 PHASES = {"tracing": "trace", "jaxpr to MLIR module conversion": "lower", "XLA compilation": "compile"}
 
 
@@ -118,8 +120,9 @@ def _child_step(optimise=True):
                 ar=float(np.asarray(result.aspect_ratio)[-1]))
 
 
-def _child_sweep(out_dir):
-    """Measurement 4: two identical sweeps of 16 members on 2 host devices; wall seconds of each."""
+def _child_sweep(out_dir, adaptive=False):
+    """Measurement 4: two identical sweeps of 16 members on 2 host devices; wall seconds of each
+    (adaptive: error-controlled steps, rtol = atol = 1e-6, benchmarks/adaptive_sweep.py's setting)."""
     import jax
 
     from jaxves import runtime
@@ -132,7 +135,8 @@ def _child_sweep(out_dir):
     from jaxves import pulses, sweep
 
     grid = dict(beta=np.linspace(0.8, 4.0, 4), width=np.linspace(2.0, 30.0, 4))
-    numerics = jaxves.Numerics(n=24, dt=0.05)
+    numerics = (jaxves.Numerics(n=24, dt=0.5, rtol=1e-6, atol=1e-6, max_steps=20_000) if adaptive
+                else jaxves.Numerics(n=24, dt=0.05))
     physics = jaxves.Physics(nu=0.9, chi=0.01, sigma_r=0.1)
     walls = []
     for k in range(2):
@@ -145,8 +149,8 @@ def _child_sweep(out_dir):
 
 
 def child(kind, out_dir):
-    if kind == "sweep":
-        result = _child_sweep(out_dir)
+    if kind.startswith("sweep"):
+        result = _child_sweep(out_dir, adaptive=kind == "sweep-adaptive")
     else:  # "-quick": Numerics(optimise=False), this tree only
         result = dict(fresh=_child_fresh, step=_child_step)[kind.split("-")[0]](optimise=not kind.endswith("-quick"))
     print("RESULT " + json.dumps(result))
@@ -196,7 +200,7 @@ def measure(trees, repeats, scratch):
                 os.makedirs(out_dir)
                 results[label][kind].append(run_child(tree, kind, out_dir))
                 print(f"{label} {kind} {k}: {json.dumps(results[label][kind][-1])[:300]}", flush=True)
-    for kind in QUICK_KINDS:
+    for kind in AFTER_KINDS:
         results["after"][kind] = []
         for k in range(repeats):
             out_dir = os.path.join(scratch, f"after-{kind}-{k}")
@@ -276,6 +280,16 @@ def report(results, before, command):
     lines += table(rows)
     diff = max(abs(x - y) for x, y in zip(wa["final_aspect_ratio"], wb["final_aspect_ratio"]))
     lines += ["", f"Largest difference of the 16 members' final aspect ratios, after against before: {diff:.1e}."]
+    wq = best(a["sweep-adaptive"], "second_wall")
+    diff = max(abs(x - y) for x, y in zip(wq["final_aspect_ratio"], wa["final_aspect_ratio"]))
+    lines += ["", "The same sweep in this tree with error-controlled steps (rtol = atol = 1e-6, largest step 0.5; "
+              "less error than dt = 0.05 against dt = 0.0125: benchmarks/results/adaptive_sweep.md):", ""]
+    lines += table([["", "fixed dt = 0.05", "rtol = 1e-6", "rtol / fixed"],
+                    ["second sweep wall s", f"{wa['second_wall']:.1f}", f"{wq['second_wall']:.1f}",
+                     f"{wq['second_wall'] / wa['second_wall']:.2f}"],
+                    ["simulations per hour", f"{wa['sims_per_hour']:.0f}", f"{wq['sims_per_hour']:.0f}",
+                     f"{wq['sims_per_hour'] / wa['sims_per_hour']:.2f}"]])
+    lines += ["", f"Largest difference of the final aspect ratios, rtol = 1e-6 against dt = 0.05: {diff:.1e}."]
     fq, sq = best(a["fresh-quick"], "process_wall"), best(a["step-quick"], "ms_per_step")
     lines += ["", "## 5. The stepping program compiled quickly: Numerics(optimise=False), this tree", "",
               "Measurements 1 and 2 again with the stepping program compiled with jaxves.compilation.QUICK "
@@ -301,7 +315,7 @@ def main(argv=None):
     parser.add_argument("--before", default="e348a73", help="git revision to compare with")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--out", default=os.path.join(HERE, "results", "speed"))
-    parser.add_argument("--child", choices=("fresh", "step", "sweep") + QUICK_KINDS)
+    parser.add_argument("--child", choices=("fresh", "step", "sweep") + AFTER_KINDS)
     parser.add_argument("--out-dir")
     args = parser.parse_args(argv)
     if args.child:
