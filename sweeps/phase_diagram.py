@@ -104,6 +104,69 @@ def pick_check_points(ds, k: int, n_failed: int = 2):
     return [int(np.ravel_multi_index(p, shape)) for p in points], reasons
 
 
+def run_points(physics, make_pulse, points, t_end, numerics, path):
+    """The sweep of the (beta, width) ``points`` into ``path`` (continued, or started again where the file
+    holds another set of points)."""
+    kw = dict(product=False, progress=True)
+    try:
+        return sweep.run_sweep(physics, make_pulse, points, t_end, numerics, path, **kw)
+    except ValueError as err:  # another subset was run before: start the file again
+        if "different sweep" not in str(err):
+            raise
+        return sweep.run_sweep(physics, make_pulse, points, t_end, numerics, path, resume=False, **kw)
+
+
+def refine_stops(ds, physics, make_pulse, t_end, levels, path_of, tolerance):
+    """Rerun the members that stopped on the map at each finer (n, dt) of ``levels`` in turn, until each
+    completes or stops at the same time (within ``tolerance``) at two successive levels of the refinement.
+
+    A stop that converges in n is an event of the model that no resolution passes (README, Known
+    limitations: the pole collapse); one that moves or goes away was a resolution limit of the map.
+    Returns {member: dict(outcome 'completed' / 'converged stop' / 'unresolved', stops [(n, dt, status,
+    time)], and the sequence, final shape and level of the finest completed run)}.
+    """
+    pending = [int(i) for i in np.nonzero(ds["status"].values != 0)[0]]
+    out = {i: dict(stops=[(int(ds.attrs["numerics_n"]), float(ds.attrs["numerics_dt"]), int(ds["status"][i]),
+                           float(ds["fail_time"][i]))]) for i in pending}
+    for k, (n, dt) in enumerate(levels):
+        if not pending:
+            break
+        points = {"beta": ds["beta"].values[pending], "width": ds["width"].values[pending]}
+        other = run_points(physics, make_pulse, points, t_end, jaxves.Numerics(n=n, dt=dt), path_of(n, dt))
+        still = []
+        for j, i in enumerate(pending):
+            status, stop = int(other["status"][j]), float(other["fail_time"][j])
+            if status == 0:
+                out[i].update(outcome="completed", level=f"n={n}, dt={dt:g}", sequence=str(other["sequence"][j].values),
+                              final_kind=str(other["final_kind"][j].values))
+                continue
+            previous = out[i]["stops"][-1][3]
+            out[i]["stops"].append((n, dt, status, stop))
+            if k > 0 and abs(stop - previous) <= tolerance:
+                out[i].update(outcome="converged stop", sequence=str(other["sequence"][j].values),
+                              final_kind=str(other["final_kind"][j].values), level=f"n={n}, dt={dt:g}")
+            else:
+                still.append(i)
+        pending = still
+    for i in pending:
+        out[i]["outcome"] = "unresolved"
+    return out
+
+
+def refined_dataset(ds, refined):
+    """The map with each stopped member replaced by its refinement: the finest completed run's sequence and
+    final shape, or 'converged stop' as its own category (status 0 so that the figure shows it)."""
+    ds = ds.copy(deep=True)
+    for i, r in refined.items():
+        if r["outcome"] == "unresolved":
+            continue
+        ds["status"][i] = 0
+        label = r["sequence"] if r["outcome"] == "completed" else "converged stop"
+        ds["sequence"][i] = label
+        ds["final_kind"][i] = r["final_kind"] if r["outcome"] == "completed" else "converged stop"
+    return ds
+
+
 def figure(ds, label, t_m, path):
     n, dt, rtol = ds.attrs["numerics_n"], ds.attrs["numerics_dt"], float(ds.attrs.get("numerics_rtol", 0.0))
     steps = f"rtol = {rtol:g}" if rtol else f"dt = {dt}"
@@ -128,6 +191,10 @@ def main(argv=None):
     p.add_argument("--candidates", type=parse_resolution, nargs="*", default=[],
                    help="further resolutions N:DT evaluated on the check points")
     p.add_argument("--check-points", type=int, default=12)
+    p.add_argument("--refine", type=parse_resolution, nargs="*", default=[(32, 0.025), (48, 0.0125), (64, 0.00625)],
+                   help="finer resolutions N:DT at which the members that stop on the map are rerun in turn")
+    p.add_argument("--stop-tolerance", type=float, default=0.05,
+                   help="stop times at two successive refinements within this: a converged stop")
     p.add_argument("--no-check", action="store_true")
     p.add_argument("--chunk-size", type=int, default=None)
     p.add_argument("--out-dir", default=os.path.join(HERE, "results"))
@@ -166,6 +233,22 @@ def main(argv=None):
                      max_area_drift=float(np.nanmax(ds["area_drift"].values)),
                      max_volume_drift=float(np.nanmax(ds["volume_drift"].values)))
         print(f"{label}: {entry['members']} members in {t_map:.0f} s; {entry['categories']}", flush=True)
+        if args.refine and entry["failed"]:
+            t1 = time.time()
+            refined = refine_stops(ds, physics, make_pulse, args.t_end, args.refine,
+                                   lambda n, dt: os.path.join(args.out_dir, f"phase_{key}{args.tag}_refine_n{n}_dt{dt:g}.nc"),
+                                   args.stop_tolerance)
+            both = refined_dataset(ds, refined)
+            png_refined = os.path.join(args.out_dir, f"phase_{key}{args.tag}_refined.png")
+            figure(both, label + " (stops refined)", t_m, png_refined)
+            seqs, counts = np.unique(categories(both).astype(str), return_counts=True)
+            entry["refined"] = dict(
+                levels=[f"n={n}, dt={dt:g}" for n, dt in args.refine], tolerance=args.stop_tolerance,
+                seconds=round(time.time() - t1, 1), figure=os.path.relpath(png_refined, root),
+                categories={s: int(c) for s, c in zip(seqs, counts)},
+                members=[dict(beta=float(ds["beta"][i]), width_over_tm=float(ds["width"][i]) / t_m, **r)
+                         for i, r in refined.items()])
+            print(f"{label}: stops refined: {entry['refined']['categories']}", flush=True)
         if not args.no_check:
             members, reasons = pick_check_points(ds, args.check_points)
             points = {"beta": ds["beta"].values[members], "width": ds["width"].values[members]}
@@ -173,15 +256,7 @@ def main(argv=None):
             for (n, dt) in [tuple(args.check)] + [tuple(c) for c in args.candidates]:
                 t1 = time.time()
                 path = os.path.join(args.out_dir, f"phase_{key}{args.tag}_check_n{n}_dt{dt:g}.nc")
-                kw = dict(product=False, chunk_size=len(members), progress=True)
-                try:
-                    other = sweep.run_sweep(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt),
-                                            path, **kw)
-                except ValueError as err:  # another subset was checked before: start the file again
-                    if "different sweep" not in str(err):
-                        raise
-                    other = sweep.run_sweep(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt),
-                                            path, resume=False, **kw)
+                other = run_points(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt), path)
                 checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(time.time() - t1, 1))
             ref_name = f"n={args.check[0]}, dt={args.check[1]:g}"
             rows = []
@@ -265,6 +340,19 @@ def markdown(s) -> str:
             lines += ["", f"Failed members (integrator status != 0, e.g. 2 = area drift > 1 %): {e['failed']}, "
                           f"at beta >= {min(f['beta'] for f in e['failed_at']):.2f}; failure time minus pulse width: "
                           f"median {np.median(ft):.2f}, range [{min(ft):.2f}, {max(ft):.2f}]."]
+        if "refined" in e:
+            r = e["refined"]
+            lines += ["", f"Stopped members rerun at {', '.join(r['levels'])} in turn ({r['seconds']:.0f} s) until each "
+                          f"completes or stops at the same time (within {r['tolerance']:g}) at two successive of these "
+                          f"levels (a converged stop: an event of the model that no resolution passes). Map with the "
+                          f"refinements: `{r['figure']}`.", "", "| category | members |", "|---|---|"]
+            lines += [f"| {c} | {k} |" for c, k in r["categories"].items()]
+            lines += ["", "| beta | w / t_m | outcome | stops: n, dt -> status at t | sequence / shape (at) |",
+                      "|---|---|---|---|---|"]
+            for m in r["members"]:
+                stops = "; ".join(f"{n}, {dt:g} -> {st} at {t:.3f}" for n, dt, st, t in m["stops"])
+                reached = f"{m.get('sequence', '')} / {m.get('final_kind', '')} ({m.get('level', '')})"
+                lines.append(f"| {m['beta']:.3f} | {m['width_over_tm']:.3f} | {m['outcome']} | {stops} | {reached} |")
         if "check" in e:
             c = e["check"]
             lines += ["", f"Validation on {c['n_points']} points against {c['reference']} (seconds: {c['seconds']}): "

@@ -9,7 +9,8 @@ process 0 only; process 1 compiles in every job). Checked: a job's file
 equals the same sweep in one process; a job killed (SIGKILL, both processes)
 after its first chunk resumes without recomputing it and ends with the
 uninterrupted job's file; processes that would compute different members
-all stop with ValueError instead of mixing up members.
+all stop with ValueError instead of mixing up members. The first check runs in
+the default suite (one job, ~20 s wall), the other two in the slow suite.
 """
 import importlib.util
 import os
@@ -22,9 +23,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
-#: ~90 s wall (two processes compiling from scratch in every job): in the slow suite
-pytestmark = pytest.mark.slow
 
 from jaxves import io, shapes
 
@@ -101,8 +99,8 @@ class Job:
 
 
 @pytest.fixture(scope="module")
-def runs(tmp_path_factory):
-    """The jobs, {"paths": files by name, "jobs": Job by name, "partial": the killed job's file (done, complete)}.
+def first(tmp_path_factory):
+    """One two-process job and the same sweep in this process: {"folder", "paths", "jobs"} (~20 s wall).
 
     Every process starts from the stress-free shape computed here (shape.npz), rather than computing
     it (seconds of compiling that process 1 cannot load from the cache)."""
@@ -111,12 +109,21 @@ def runs(tmp_path_factory):
     helper = _helper_module()
     shape = shapes.initial_shape(helper.BASE.nu, helper.NUMERICS.n)
     np.savez(folder / "shape.npz", r=np.asarray(shape.r), z=np.asarray(shape.z))
-    jobs = {}
+    jobs = {"job": Job(folder, "job", [paths["job"]] * 2)}
     try:
-        jobs["job"] = Job(folder, "job", [paths["job"]] * 2)
         helper.run(str(paths["reference"]), shape)  # in this process, while the job runs
         assert jobs["job"].wait() == [0, 0], jobs["job"].report()
+        yield dict(folder=folder, paths=paths, jobs=jobs)
+    finally:
+        jobs["job"].kill()
 
+
+@pytest.fixture(scope="module")
+def runs(first):
+    """The first job's, and a killed, a resumed and a disagreeing job: {"paths": files by name, "jobs": Job
+    by name, "partial": the killed job's file (done, complete)} (~70 s wall more: the slow suite)."""
+    folder, paths, jobs = first["folder"], first["paths"], dict(first["jobs"])
+    try:
         jobs["killed"] = Job(folder, "killed", [paths["killed"]] * 2, "--hold-after", "0")
         jobs["killed"].wait_for("process 0: saved chunk 0")
         jobs["killed"].kill()
@@ -143,8 +150,8 @@ def _assert_same(a, b, tol):
         assert list(a[name].values) == list(b[name].values), name
 
 
-def test_two_processes_equal_one_process(runs):
-    job, ref = io.load_sweep(runs["paths"]["job"]), io.load_sweep(runs["paths"]["reference"])
+def test_two_processes_equal_one_process(first):
+    job, ref = io.load_sweep(first["paths"]["job"]), io.load_sweep(first["paths"]["reference"])
     assert int(job.attrs["n_devices"]) == 2 and int(ref.attrs["n_devices"]) == 1
     assert int(job.attrs["complete"]) == 1
     assert job["chunk"].values.tolist() == [0, 0, 1, 1, 2, 2]
@@ -153,6 +160,7 @@ def test_two_processes_equal_one_process(runs):
     _assert_same(job, ref, tol=1e-12)
 
 
+@pytest.mark.slow
 def test_killed_job_resumes_without_losing_members(runs):
     assert runs["partial"] == dict(done=[1, 1, 0, 0, 0, 0], complete=0)  # killed with chunk 0 saved
     for i in range(2):
@@ -163,6 +171,7 @@ def test_killed_job_resumes_without_losing_members(runs):
     _assert_same(resumed, io.load_sweep(runs["paths"]["job"]), tol=0.0)
 
 
+@pytest.mark.slow
 def test_processes_that_would_compute_different_members_all_stop(runs):
     """Process 0 resumes a copy of the killed job's file, process 1 a missing file: both raise ValueError
     before the first chunk (rather than storing one member's results under another's index)."""
