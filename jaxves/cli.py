@@ -1241,7 +1241,7 @@ def cmd_sweep(args) -> int:
 
 
 _SWEEP_PHYSICS = ("nu", "chi", "sigma_r", "lam")
-_SWEEP_NUMERICS = ("n", "dt", "scheme", "switch_start", "switch_window")
+_SWEEP_NUMERICS = ("n", "dt", "scheme", "switch_start", "switch_window", "rtol", "atol")
 #: what each Physics and Numerics field is (option help, the notes of jaxves init; jaxves.config has the details)
 _FIELD_HELP = {
     "nu": "reduced volume 3 sqrt(4 pi) V / A^(3/2)",
