@@ -6,10 +6,10 @@ thousands of times) but not for the programs that run once per run or shape (the
 stress-free shape's Newton solve, its sampling, the t = 0 electrostatics, a resampling).
 
 ``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
-LLVM at optimisation level 1. Measured (benchmarks/results/speed.md, sections 1 and 5, against
-the revision before): the one-off programs compile in 0.6x the time (the stress-free shape 1.69
--> 1.09 s, the start 1.29 -> 0.75 s); the stepping program compiles in 0.54x the time (3.93 ->
-2.11 s at n = 24) and runs 1.94x slower per step, which is why it uses them only when asked
+LLVM at optimisation level 1. Measured (benchmarks/results/speed.md, sections 1 and 5, and
+docs/speed.md for the run before): the stress-free shape's XLA compile 1.22 -> 0.97 s, the
+start's 1.20 -> 0.71 s; the stepping program's 3.94 -> 2.77 s (n = 24) at 1.75x the time per
+step (the run before: 3.93 -> 2.11 s, 1.94x), which is why it uses them only when asked
 (``Numerics(optimise=False)``: short runs, first looks, notebooks being edited; it applies to
 ``jaxves.solve``, ``jaxves.simulate`` and sweeps).
 
