@@ -147,6 +147,8 @@ __all__ = [
     "auto_chunk_size",
     "engine_hash",
     "run_sweep",
+    "refine_stops",
+    "with_refinements",
 ]
 
 BATCHINGS = ("auto", "map", "vmap")
@@ -468,6 +470,74 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
         results.save()
     _run_chunks(results, batching, devices, chunk_size, max_chunks, on_chunk, progress)
     return results.final_dataset()
+
+
+def _level_name(n, dt, rtol) -> str:
+    return f"n={int(n)}, " + (f"rtol={float(rtol):g}" if rtol else f"dt={float(dt):g}")
+
+
+def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, path_of, *, tolerance: float = 0.05,
+                 **sweep_options) -> dict:
+    """Rerun the members of the sweep ``ds`` that stopped (status != 0) at each finer Numerics of ``levels`` in
+    turn, until each completes or stops at the same time (within ``tolerance``) at two successive levels.
+
+    A stop that stays put as the resolution is refined is an event of the model that no resolution passes
+    (the pole collapse: README, Known limitations); one that moves or goes away was the sweep's resolution
+    limit. Each level is a sweep of the members still pending (``run_sweep`` over their grid points,
+    product=False, into ``path_of(level_index, numerics)``; a file of other points there is started again);
+    ``sweep_options`` go to every ``run_sweep`` (branch, shape, devices, progress, ...). Returns {member:
+    dict(outcome 'completed' / 'converged stop' / 'unresolved', stops [(level name, status, time)], and
+    where not unresolved the sequence and final shape of the last run and its level)}.
+    """
+    pending = [int(i) for i in np.nonzero(ds["status"].values != 0)[0]]
+    base = _level_name(ds.attrs["numerics_n"], ds.attrs["numerics_dt"], ds.attrs.get("numerics_rtol", 0.0))
+    out = {i: dict(stops=[(base, int(ds["status"][i]), float(ds["fail_time"][i]))]) for i in pending}
+    names = json.loads(ds.attrs["grid_names"])
+    for k, numerics in enumerate(levels):
+        if not pending:
+            break
+        points = {name: ds[name].values[pending] for name in names}
+        path = path_of(k, numerics)
+        try:
+            other = run_sweep(base_physics, make_pulse, points, t_end, numerics, path, product=False, **sweep_options)
+        except ValueError as err:  # the file holds other points: start it again
+            if "different sweep" not in str(err):
+                raise
+            other = run_sweep(base_physics, make_pulse, points, t_end, numerics, path, product=False, resume=False,
+                              **sweep_options)
+        name, still = _level_name(numerics.n, numerics.dt, numerics.rtol), []
+        for j, i in enumerate(pending):
+            status, stop = int(other["status"][j]), float(other["fail_time"][j])
+            reached = dict(sequence=str(other["sequence"][j].values), final_kind=str(other["final_kind"][j].values),
+                           level=name)
+            if status == 0:
+                out[i].update(outcome="completed", **reached)
+                continue
+            previous = out[i]["stops"][-1][2]
+            out[i]["stops"].append((name, status, stop))
+            if k > 0 and abs(stop - previous) <= tolerance:  # two refinement levels, not the sweep's own
+                out[i].update(outcome="converged stop", **reached)
+            else:
+                still.append(i)
+        pending = still
+    for i in pending:
+        out[i]["outcome"] = "unresolved"
+    return out
+
+
+def with_refinements(ds, refined: dict):
+    """A copy of the sweep ``ds`` with each refined member (``refine_stops``) replaced: a completed one by its
+    finer run's sequence and final shape, a converged stop by the category 'converged stop' (status 0, so
+    that maps draw it as its own category); unresolved members stay failed."""
+    ds = ds.copy(deep=True)
+    for i, r in refined.items():
+        if r["outcome"] == "unresolved":
+            continue
+        completed = r["outcome"] == "completed"
+        ds["status"][i] = 0
+        ds["sequence"][i] = r["sequence"] if completed else "converged stop"
+        ds["final_kind"][i] = r["final_kind"] if completed else "converged stop"
+    return ds
 
 
 def _checked_settings(base_physics, numerics, t_end, batching, devices):

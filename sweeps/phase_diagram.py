@@ -12,6 +12,10 @@ t_end = 44), maps over beta and w / t_m (t_m = 10.5):
   the boundaries of the map, the others spread over it, rerun at a finer
   resolution (default n = 32, dt = 0.025; optionally at further candidate
   resolutions), saved as phase_<type>_check_n<N>_dt<DT>.nc;
+* the members that stop on a map rerun at n = 32, 48, 64 in turn (``--refine``,
+  ``jaxves.sweep.refine_stops``) until each completes or its stop converges (an
+  event of the model, its own category): phase_<type>_refined.png and the
+  refinement table;
 * sweeps/results/phase_summary.md and phase_summary.json: counts, timings and
   the agreement table.
 
@@ -116,57 +120,6 @@ def run_points(physics, make_pulse, points, t_end, numerics, path):
         return sweep.run_sweep(physics, make_pulse, points, t_end, numerics, path, resume=False, **kw)
 
 
-def refine_stops(ds, physics, make_pulse, t_end, levels, path_of, tolerance):
-    """Rerun the members that stopped on the map at each finer (n, dt) of ``levels`` in turn, until each
-    completes or stops at the same time (within ``tolerance``) at two successive levels of the refinement.
-
-    A stop that converges in n is an event of the model that no resolution passes (README, Known
-    limitations: the pole collapse); one that moves or goes away was a resolution limit of the map.
-    Returns {member: dict(outcome 'completed' / 'converged stop' / 'unresolved', stops [(n, dt, status,
-    time)], and the sequence, final shape and level of the finest completed run)}.
-    """
-    pending = [int(i) for i in np.nonzero(ds["status"].values != 0)[0]]
-    out = {i: dict(stops=[(int(ds.attrs["numerics_n"]), float(ds.attrs["numerics_dt"]), int(ds["status"][i]),
-                           float(ds["fail_time"][i]))]) for i in pending}
-    for k, (n, dt) in enumerate(levels):
-        if not pending:
-            break
-        points = {"beta": ds["beta"].values[pending], "width": ds["width"].values[pending]}
-        other = run_points(physics, make_pulse, points, t_end, jaxves.Numerics(n=n, dt=dt), path_of(n, dt))
-        still = []
-        for j, i in enumerate(pending):
-            status, stop = int(other["status"][j]), float(other["fail_time"][j])
-            if status == 0:
-                out[i].update(outcome="completed", level=f"n={n}, dt={dt:g}", sequence=str(other["sequence"][j].values),
-                              final_kind=str(other["final_kind"][j].values))
-                continue
-            previous = out[i]["stops"][-1][3]
-            out[i]["stops"].append((n, dt, status, stop))
-            if k > 0 and abs(stop - previous) <= tolerance:
-                out[i].update(outcome="converged stop", sequence=str(other["sequence"][j].values),
-                              final_kind=str(other["final_kind"][j].values), level=f"n={n}, dt={dt:g}")
-            else:
-                still.append(i)
-        pending = still
-    for i in pending:
-        out[i]["outcome"] = "unresolved"
-    return out
-
-
-def refined_dataset(ds, refined):
-    """The map with each stopped member replaced by its refinement: the finest completed run's sequence and
-    final shape, or 'converged stop' as its own category (status 0 so that the figure shows it)."""
-    ds = ds.copy(deep=True)
-    for i, r in refined.items():
-        if r["outcome"] == "unresolved":
-            continue
-        ds["status"][i] = 0
-        label = r["sequence"] if r["outcome"] == "completed" else "converged stop"
-        ds["sequence"][i] = label
-        ds["final_kind"][i] = r["final_kind"] if r["outcome"] == "completed" else "converged stop"
-    return ds
-
-
 def figure(ds, label, t_m, path):
     n, dt, rtol = ds.attrs["numerics_n"], ds.attrs["numerics_dt"], float(ds.attrs.get("numerics_rtol", 0.0))
     steps = f"rtol = {rtol:g}" if rtol else f"dt = {dt}"
@@ -235,10 +188,11 @@ def main(argv=None):
         print(f"{label}: {entry['members']} members in {t_map:.0f} s; {entry['categories']}", flush=True)
         if args.refine and entry["failed"]:
             t1 = time.time()
-            refined = refine_stops(ds, physics, make_pulse, args.t_end, args.refine,
-                                   lambda n, dt: os.path.join(args.out_dir, f"phase_{key}{args.tag}_refine_n{n}_dt{dt:g}.nc"),
-                                   args.stop_tolerance)
-            both = refined_dataset(ds, refined)
+            refined = sweep.refine_stops(
+                ds, physics, make_pulse, args.t_end, [jaxves.Numerics(n=n, dt=dt) for n, dt in args.refine],
+                lambda k, num: os.path.join(args.out_dir, f"phase_{key}{args.tag}_refine_n{num.n}_dt{num.dt:g}.nc"),
+                tolerance=args.stop_tolerance, progress=True)
+            both = sweep.with_refinements(ds, refined)
             png_refined = os.path.join(args.out_dir, f"phase_{key}{args.tag}_refined.png")
             figure(both, label + " (stops refined)", t_m, png_refined)
             seqs, counts = np.unique(categories(both).astype(str), return_counts=True)
@@ -347,10 +301,10 @@ def markdown(s) -> str:
                           f"levels (a converged stop: an event of the model that no resolution passes). Map with the "
                           f"refinements: `{r['figure']}`.", "", "| category | members |", "|---|---|"]
             lines += [f"| {c} | {k} |" for c, k in r["categories"].items()]
-            lines += ["", "| beta | w / t_m | outcome | stops: n, dt -> status at t | sequence / shape (at) |",
+            lines += ["", "| beta | w / t_m | outcome | stops: resolution -> status at t | sequence / shape (at) |",
                       "|---|---|---|---|---|"]
             for m in r["members"]:
-                stops = "; ".join(f"{n}, {dt:g} -> {st} at {t:.3f}" for n, dt, st, t in m["stops"])
+                stops = "; ".join(f"{level} -> {st} at {t:.3f}" for level, st, t in m["stops"])
                 reached = f"{m.get('sequence', '')} / {m.get('final_kind', '')} ({m.get('level', '')})"
                 lines.append(f"| {m['beta']:.3f} | {m['width_over_tm']:.3f} | {m['outcome']} | {stops} | {reached} |")
         if "check" in e:

@@ -225,3 +225,26 @@ def test_error_controlled_members_equal_their_own_runs(tmp_path):
     with pytest.raises(ValueError, match="one rise_time"):
         sweep.run_sweep(BASE, lambda width: pulses.unipolar(width, rise_time=width), grid, T_END, numerics,
                         str(tmp_path / "rise.nc"))
+
+
+def test_refine_stops_separates_resolution_limits_from_converged_stops(tmp_path):
+    """sweep.refine_stops reruns the stopped members at finer settings in turn: a member stopped by the
+    sweep's own limit (here a drift guard of 1e-6) completes at the first level; one that blows up in its
+    first step at every level (beta = 1e4) stops at the same time (within 0.05) at both levels: a converged
+    stop, drawn as its own category by with_refinements."""
+    quick = dict(n=16, optimise=False)
+    grid = {"beta": np.array([1.0, 1e4])}
+    ds = sweep.run_sweep(BASE, lambda: pulses.unipolar(0.78), grid, T_END,
+                         jaxves.Numerics(dt=0.1, max_area_drift=1e-6, **quick), str(tmp_path / "map.nc"))
+    assert np.all(ds["status"].values != 0)
+    levels = [jaxves.Numerics(dt=0.1, **quick), jaxves.Numerics(dt=0.05, **quick)]
+    refined = sweep.refine_stops(ds, BASE, lambda: pulses.unipolar(0.78), T_END, levels,
+                                 lambda k, numerics: str(tmp_path / f"level{k}.nc"))
+    assert refined[0]["outcome"] == "completed" and refined[0]["level"] == "n=16, dt=0.1"
+    assert refined[1]["outcome"] == "converged stop" and len(refined[1]["stops"]) == 3
+    (_, _, first), (_, _, second) = refined[1]["stops"][1:]
+    assert abs(first - second) <= 0.05
+    both = sweep.with_refinements(ds, refined)
+    assert list(both["status"].values) == [0, 0]
+    assert list(both["sequence"].values) == [refined[0]["sequence"], "converged stop"]
+    assert list(ds["status"].values != 0) == [True, True]  # the sweep's own dataset is left as it was
