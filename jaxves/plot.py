@@ -788,9 +788,9 @@ def save_all(result, out_dir, name, *, pulse=None, dimensional=None, times=None,
 # --------------------------------------------------------------------------
 SEQUENCE_COLOURS = {
     "P": "#4c72b0", "PO": "#dd8452", "POP": "#55a868", "POPO": "#c44e52", "POPOP": "#8172b3",
-    "POPOPO": "#937860", "O": "#da8bc3", "OP": "#8c8c8c", "failed": "#000000",
+    "POPOPO": "#937860", "O": "#da8bc3", "OP": "#8c8c8c", "failed": "#000000", "converged stop": "#bcbd22",
 }
-KIND_COLOURS = {"prolate": "#4c72b0", "oblate": "#dd8452", "failed": "#000000"}
+KIND_COLOURS = {"prolate": "#4c72b0", "oblate": "#dd8452", "failed": "#000000", "converged stop": "#bcbd22"}
 
 
 def fit_figure(report, measurement, path, *, curve=None, title=None, dpi=200):

@@ -465,11 +465,12 @@ def run_sweep(base_physics: Physics, make_pulse, grid: dict, t_end: float, numer
     engine = engine_hash()
     store = _new_store(plan)
     resumed = resume and os.path.exists(out_path)
+    kept = {}
     if resumed:
-        engine = _continue_file(store, out_path, fingerprint, engine)
+        engine, kept = _continue_file(store, out_path, fingerprint, engine)
     chunk_size = _rounded_chunk_size(chunk_size, plan, len(devices), batching)
     file_attrs = {**_run_attrs(plan, fingerprint, engine, chunk_size, batching, devices),
-                  **_parameter_attrs(plan, base_physics, grid), **(attrs or {})}
+                  **_parameter_attrs(plan, base_physics, grid), **(attrs or {}), **kept}
     results = _SweepFile(out_path, plan, store, file_attrs)
     if not resumed:
         results.save()
@@ -764,8 +765,9 @@ def _new_store(plan: _SweepPlan) -> dict:
     return store
 
 
-def _continue_file(store: dict, out_path: str, fingerprint: str, engine: str) -> str:
-    """Load an existing file of the same sweep into ``store``; returns its engine_hash with ``engine`` appended.
+def _continue_file(store: dict, out_path: str, fingerprint: str, engine: str) -> tuple:
+    """Load an existing file of the same sweep into ``store``; returns its engine_hash with ``engine`` appended
+    and the attributes that a resumed file keeps (when it was created and last updated).
 
     ValueError if the file holds a different sweep; a warning if members are left to a changed solver.
     """
@@ -784,7 +786,7 @@ def _continue_file(store: dict, out_path: str, fingerprint: str, engine: str) ->
     for name in SWEEP_STRINGS:  # empty strings may come back as NaN or None
         store[name] = np.asarray(["" if (isinstance(s, float) or s is None) else str(s) for s in old[name].values],
                                  dtype=object)
-    return engine
+    return engine, {k: old.attrs[k] for k in ("created", "updated") if k in old.attrs}
 
 
 @dataclasses.dataclass

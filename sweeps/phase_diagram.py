@@ -33,13 +33,13 @@ import json
 import os
 import platform
 import sys
-import time
 
 import jax
 import numpy as np
 
 import jaxves
 from jaxves import plot, runtime, sweep
+from jaxves.io import load_sweep
 
 jax.config.update("jax_enable_x64", True)
 # One host device per core ($JAXVES_HOST_DEVICES; 1 keeps one), so that jaxves.sweep shards every chunk over
@@ -108,6 +108,13 @@ def pick_check_points(ds, k: int, n_failed: int = 2):
     return [int(np.ravel_multi_index(p, shape)) for p in points], reasons
 
 
+def computed_seconds(ds) -> float:
+    """Wall seconds the sweep file took to compute, from its 'created' and 'updated' stamps (a resumed,
+    finished file keeps them: rerunning the script reports the original run's time)."""
+    stamps = [datetime.datetime.fromisoformat(ds.attrs[k]) for k in ("created", "updated")]
+    return (stamps[1] - stamps[0]).total_seconds()
+
+
 def run_points(physics, make_pulse, points, t_end, numerics, path):
     """The sweep of the (beta, width) ``points`` into ``path`` (continued, or started again where the file
     holds another set of points)."""
@@ -160,7 +167,6 @@ def main(argv=None):
     grid = {"beta": np.linspace(*args.beta_range, args.nbeta),
             "width": np.linspace(args.width_range_tm[0] * t_m, args.width_range_tm[1] * t_m, args.nwidth)}
     numerics = jaxves.Numerics(n=args.n, dt=args.dt, rtol=args.rtol, atol=args.rtol or 1e-6)
-    started = time.time()
     summary = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.node(),
                    cpu_count=os.cpu_count(), command="python sweeps/phase_diagram.py " + " ".join(sys.argv[1:] if argv is None else argv),
                    physics=dict(nu=0.9, chi=0.01, sigma_r=0.1, lam=1.0, t_m=t_m), t_end=args.t_end,
@@ -171,10 +177,9 @@ def main(argv=None):
     for key in args.pulses:
         label, make_pulse = sweep.PULSE_FAMILIES[key]
         out = os.path.join(args.out_dir, f"phase_{key}{args.tag}.nc")
-        t0 = time.time()
         ds = sweep.run_sweep(physics, make_pulse, grid, args.t_end, numerics, out, chunk_size=args.chunk_size,
                              progress=True, attrs={"pulse_type": key, "pulse_label": label})
-        t_map = time.time() - t0
+        t_map = computed_seconds(ds)
         png = os.path.join(args.out_dir, f"phase_{key}{args.tag}.png")
         figure(ds, label, t_m, png)
         seqs, counts = np.unique(categories(ds).astype(str), return_counts=True)
@@ -187,10 +192,15 @@ def main(argv=None):
                      max_volume_drift=float(np.nanmax(ds["volume_drift"].values)))
         print(f"{label}: {entry['members']} members in {t_map:.0f} s; {entry['categories']}", flush=True)
         if args.refine and entry["failed"]:
-            t1 = time.time()
+            refine_files = []
+
+            def refine_path(k, num):
+                refine_files.append(os.path.join(args.out_dir, f"phase_{key}{args.tag}_refine_n{num.n}_dt{num.dt:g}.nc"))
+                return refine_files[-1]
+
             refined = sweep.refine_stops(
                 ds, physics, make_pulse, args.t_end, [jaxves.Numerics(n=n, dt=dt) for n, dt in args.refine],
-                lambda k, num: os.path.join(args.out_dir, f"phase_{key}{args.tag}_refine_n{num.n}_dt{num.dt:g}.nc"),
+                refine_path,
                 tolerance=args.stop_tolerance, progress=True)
             both = sweep.with_refinements(ds, refined)
             png_refined = os.path.join(args.out_dir, f"phase_{key}{args.tag}_refined.png")
@@ -198,7 +208,7 @@ def main(argv=None):
             seqs, counts = np.unique(categories(both).astype(str), return_counts=True)
             entry["refined"] = dict(
                 levels=[f"n={n}, dt={dt:g}" for n, dt in args.refine], tolerance=args.stop_tolerance,
-                seconds=round(time.time() - t1, 1), figure=os.path.relpath(png_refined, root),
+                seconds=round(sum(computed_seconds(load_sweep(f)) for f in refine_files), 1), figure=os.path.relpath(png_refined, root),
                 categories={s: int(c) for s, c in zip(seqs, counts)},
                 members=[dict(beta=float(ds["beta"][i]), width_over_tm=float(ds["width"][i]) / t_m, **r)
                          for i, r in refined.items()])
@@ -208,10 +218,9 @@ def main(argv=None):
             points = {"beta": ds["beta"].values[members], "width": ds["width"].values[members]}
             checks = {}
             for (n, dt) in [tuple(args.check)] + [tuple(c) for c in args.candidates]:
-                t1 = time.time()
                 path = os.path.join(args.out_dir, f"phase_{key}{args.tag}_check_n{n}_dt{dt:g}.nc")
                 other = run_points(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt), path)
-                checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(time.time() - t1, 1))
+                checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(computed_seconds(other), 1))
             ref_name = f"n={args.check[0]}, dt={args.check[1]:g}"
             rows = []
             for j, i in enumerate(members):
@@ -252,7 +261,9 @@ def main(argv=None):
                                    status=int(ds["status"][i]), fail_time=float(ds["fail_time"][i]))
                               for i in np.nonzero(ds["status"].values != 0)[0]]
         summary["pulses"][key] = entry
-    summary["total_seconds"] = round(time.time() - started, 1)
+    summary["total_seconds"] = round(sum(e["seconds"] + e.get("refined", {}).get("seconds", 0.0)
+                                         + sum(e.get("check", {}).get("seconds", {}).values())
+                                         for e in summary["pulses"].values()), 1)
     with open(os.path.join(args.out_dir, f"phase_summary{args.tag}.json"), "w") as f:
         json.dump(summary, f, indent=1)
     with open(os.path.join(args.out_dir, f"phase_summary{args.tag}.md"), "w") as f:
@@ -264,7 +275,7 @@ def main(argv=None):
 def markdown(s) -> str:
     lines = [f"# Phase diagrams of UP and BP pulses ({s['date']})", "",
              f"Command: `{s['command']}` on {s['machine']} ({s['cpu_count']} cores, shared), "
-             f"total wall time {s['total_seconds']:.0f} s.", "",
+             f"computing time of its sweep files {s['total_seconds']:.0f} s (wall, from their created and updated stamps).", "",
              f"Physics: nu = 0.9, chi = 0.01, sigma_r = 0.1, lam = 1, t_m = {s['physics']['t_m']}, stress-free "
              f"prolate start, t_end = {s['t_end']}. Grid: {s['grid']['nbeta']} beta in {s['grid']['beta']} x "
              f"{s['grid']['nwidth']} widths w / t_m in {s['grid']['width_over_tm']}. Resolution of the maps: "
