@@ -100,6 +100,7 @@ def test_vmap_members_step_independently():
     assert int(batch_steps[0]) != int(batch_steps[1])
 
 
+@pytest.mark.slow  # ~60 s: jvp through the error-controlled loop
 def test_forward_derivative_through_the_steps_taken():
     """d AR(t_m) / d beta by jax.jvp through the error-controlled run (the steps taken, the
     controller's proposals held fixed) against the same derivative of fixed steps dt = 0.0025

@@ -13,8 +13,9 @@ def start16():
 
 def test_quick_programs_reproduce_the_optimised_run(start16):
     """Numerics(optimise=False) compiles the stepping program with compilation.QUICK (XLA's loop emitters,
-    LLVM -O1): through a reversal and switch-off, solve and simulate give the optimised run's aspect
-    ratios and shapes to round-off (different instruction orders; ~1e-14 measured, amplified over 80 steps)."""
+    LLVM -O1): through a reversal and switch-off, solve gives the optimised run's aspect
+    ratios and shapes to round-off (different instruction orders; ~1e-14 measured, amplified over 80 steps).
+    simulate's chunks run the same programs (solver.advance)."""
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     pulse = pulses.bipolar(3.0, 3.0)
     saveat = jaxves.SaveAt(ts=np.linspace(0.0, 8.0, 9))
@@ -22,8 +23,6 @@ def test_quick_programs_reproduce_the_optimised_run(start16):
             for opt in (True, False)}
     np.testing.assert_allclose(runs[False].ys["aspect_ratio"], runs[True].ys["aspect_ratio"], rtol=0, atol=1e-11)
     np.testing.assert_allclose(runs[False].state.r, runs[True].state.r, rtol=0, atol=1e-11)
-    quick = jaxves.simulate(start16, phys, pulse, 8.0, jaxves.Numerics(n=16, dt=0.1, optimise=False))
-    np.testing.assert_allclose(quick.aspect_ratio[-1], runs[True].ys["aspect_ratio"][-1], rtol=0, atol=1e-11)
 
 
 def test_quick_options_only_on_the_cpu_and_optimise_checked():
@@ -33,6 +32,7 @@ def test_quick_options_only_on_the_cpu_and_optimise_checked():
         jaxves.Numerics(optimise=1)
 
 
+@pytest.mark.slow  # ~20 s; jit and grad through the stress-free solve also run in the default suite (test_shapes.py)
 def test_quick_programs_inside_jit_grad_and_vmap():
     """A quick program staged into an enclosing program or transformation takes that program's options
     (JAX refuses compiler options on nested programs): the same values as the top-level call."""

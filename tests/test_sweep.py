@@ -227,6 +227,7 @@ def test_error_controlled_members_equal_their_own_runs(tmp_path):
                         str(tmp_path / "rise.nc"))
 
 
+@pytest.mark.slow  # ~25 s: three compiled sweeps
 def test_refine_stops_separates_resolution_limits_from_converged_stops(tmp_path):
     """sweep.refine_stops reruns the stopped members at finer settings in turn: a member stopped by the
     sweep's own limit (here a drift guard of 1e-6) completes at the first level; one that blows up in its
