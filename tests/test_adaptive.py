@@ -81,6 +81,7 @@ def test_pulse_kinds_share_one_compiled_program(caplog):
         pulses.bipolar(1.0, 1.0).padded(1, 2.0)
 
 
+@pytest.mark.slow  # ~45 s; the batched sweep path (lax.map) is in tests/test_sweep.py
 def test_vmap_members_step_independently():
     """A batch over beta equals each member run alone (to 1e-10: batched linear algebra rounds
     differently, measured 8e-12) with the same steps, and the members take different steps."""
