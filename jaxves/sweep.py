@@ -152,6 +152,7 @@ __all__ = [
     "auto_chunk_size",
     "engine_hash",
     "run_sweep",
+    "run_points",
     "refine_stops",
     "with_refinements",
 ]
@@ -482,6 +483,19 @@ def _level_name(n, dt, rtol) -> str:
     return f"n={int(n)}, " + (f"rtol={float(rtol):g}" if rtol else f"dt={float(dt):g}")
 
 
+def run_points(base_physics: Physics, make_pulse, points: dict, t_end: float, numerics: Numerics, path: str,
+               **sweep_options):
+    """``run_sweep`` of the zipped ``points`` (product=False) into ``path``: continued where the file holds the
+    same sweep, started again where it holds other points."""
+    try:
+        return run_sweep(base_physics, make_pulse, points, t_end, numerics, path, product=False, **sweep_options)
+    except ValueError as err:
+        if "different sweep" not in str(err):
+            raise
+        return run_sweep(base_physics, make_pulse, points, t_end, numerics, path, product=False, resume=False,
+                         **sweep_options)
+
+
 def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, path_of, *, tolerance: float = 0.05,
                  **sweep_options) -> dict:
     """Rerun the members of the sweep ``ds`` that stopped (status != 0) at each finer Numerics of ``levels`` in
@@ -503,14 +517,7 @@ def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, pa
         if not pending:
             break
         points = {name: ds[name].values[pending] for name in names}
-        path = path_of(k, numerics)
-        try:
-            other = run_sweep(base_physics, make_pulse, points, t_end, numerics, path, product=False, **sweep_options)
-        except ValueError as err:  # the file holds other points: start it again
-            if "different sweep" not in str(err):
-                raise
-            other = run_sweep(base_physics, make_pulse, points, t_end, numerics, path, product=False, resume=False,
-                              **sweep_options)
+        other = run_points(base_physics, make_pulse, points, t_end, numerics, path_of(k, numerics), **sweep_options)
         name, still = _level_name(numerics.n, numerics.dt, numerics.rtol), []
         for j, i in enumerate(pending):
             status, stop = int(other["status"][j]), float(other["fail_time"][j])

@@ -115,18 +115,6 @@ def computed_seconds(ds) -> float:
     return (stamps[1] - stamps[0]).total_seconds()
 
 
-def run_points(physics, make_pulse, points, t_end, numerics, path):
-    """The sweep of the (beta, width) ``points`` into ``path`` (continued, or started again where the file
-    holds another set of points)."""
-    kw = dict(product=False, progress=True)
-    try:
-        return sweep.run_sweep(physics, make_pulse, points, t_end, numerics, path, **kw)
-    except ValueError as err:  # another subset was run before: start the file again
-        if "different sweep" not in str(err):
-            raise
-        return sweep.run_sweep(physics, make_pulse, points, t_end, numerics, path, resume=False, **kw)
-
-
 def figure(ds, label, t_m, path):
     n, dt, rtol = ds.attrs["numerics_n"], ds.attrs["numerics_dt"], float(ds.attrs.get("numerics_rtol", 0.0))
     steps = f"rtol = {rtol:g}" if rtol else f"dt = {dt}"
@@ -219,7 +207,7 @@ def main(argv=None):
             checks = {}
             for (n, dt) in [tuple(args.check)] + [tuple(c) for c in args.candidates]:
                 path = os.path.join(args.out_dir, f"phase_{key}{args.tag}_check_n{n}_dt{dt:g}.nc")
-                other = run_points(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt), path)
+                other = sweep.run_points(physics, make_pulse, points, args.t_end, jaxves.Numerics(n=n, dt=dt), path, progress=True)
                 checks[f"n={n}, dt={dt:g}"] = dict(ds=other, seconds=round(computed_seconds(other), 1))
             ref_name = f"n={args.check[0]}, dt={args.check[1]:g}"
             rows = []
