@@ -67,7 +67,9 @@ class Result(eqx.Module):
     pore_conductance, pore_current (``jaxves.poration``; 0 without it).
     Per saved frame (shape (frames, n+1) unless noted): frame_t (frames,),
     shapes (frames, 2, n+1) with [r, z], tmp (TMP along the arclength), tension,
-    tau_n, tau_t (Maxwell tractions), log_pores (ln N/N0). status (0 ok), fail_time, message.
+    tau_n, tau_t (Maxwell tractions), log_pores (ln N/N0). status (0 ok), fail_time, message;
+    peak_resolution, peak_time: the largest curvature x node spacing over the steps and when
+    (``warning``: set where the shape sharpened past ``integrate.SHARPENED_LIMIT``).
     Names, units and descriptions: ``jaxves.outputs``.
     """
 
@@ -93,6 +95,15 @@ class Result(eqx.Module):
     fail_time: float = eqx.field(static=True, default=float("nan"))
     message: str = eqx.field(static=True, default="ok")
     metadata: dict = eqx.field(static=True, default_factory=dict)
+    peak_resolution: float = eqx.field(static=True, default=float("nan"))
+    peak_time: float = eqx.field(static=True, default=float("nan"))
+
+    @property
+    def warning(self) -> str:
+        """'' or the warning that the shape sharpened to about one node spacing."""
+        from .integrate import sharpened_warning
+
+        return sharpened_warning(self.peak_resolution, self.peak_time)
 
     @property
     def sequence(self) -> str:

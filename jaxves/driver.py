@@ -149,7 +149,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         if bar is not None:
             bar(float(state.t), t_end)
         if on_chunk is not None:
-            on_chunk(record.result(int(state.status), float(state.fail_time)))
+            on_chunk(record.result(state))
 
     if numerics.adaptive:
         state = _run_adaptive(stepper, pulse_steps, numerics, state, hist, t_end, times, record, after_chunk,
@@ -159,12 +159,13 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
                            after_chunk, int(steps_per_chunk), int(frames_per_chunk), checkpoint)
     if progress is True:
         bar.close()
-    status = int(state.status)
-    result = record.result(status, float(state.fail_time))
-    if status != STATUS_OK and throw:
+    result = record.result(state)
+    if result.status != STATUS_OK and throw:
         raise SimulationError(result.message, result)
-    if status != STATUS_OK:
+    if result.status != STATUS_OK:
         warnings.warn(result.message)
+    elif result.warning:
+        warnings.warn(result.warning)
     return result
 
 
@@ -252,8 +253,10 @@ class Record:
         self.steps = {k: [arrays[f"steps_{k}"]] for k in self.steps}
         self.frame_t, self.frames = [arrays["frame_t"]], [arrays["frames"]]
 
-    def result(self, status, fail_time) -> Result:
-        """The Result so far (a failed run: up to its last good step and the frames before it)."""
+    def result(self, state) -> Result:
+        """The Result so far at the integrator ``state`` (a failed run: up to its last good step and the
+        frames before it)."""
+        status, fail_time = int(state.status), float(state.fail_time)
         steps = {k: np.concatenate(v) for k, v in self.steps.items()}
         t = steps["t"]
         moving = np.nonzero(np.diff(t) > 0)[0]
@@ -267,6 +270,6 @@ class Record:
         return Result(t=steps["t"], **{k: steps[k] for k in outputs.SCALAR_NAMES},
                       frame_t=frame_t, shapes=np.stack([node["r"], node["z"]], axis=1), tmp=node["tmp"],
                       tension=node["tension"], tau_n=node["tau_n"], tau_t=node["tau_t"], log_pores=node["log_pores"],
-                      status=int(status),
-                      fail_time=float(fail_time), message=message, metadata=dict(self.metadata))
+                      status=status, fail_time=fail_time, message=message, metadata=dict(self.metadata),
+                      peak_resolution=float(state.peak_resolution), peak_time=float(state.peak_time))
 

@@ -67,6 +67,11 @@ STATUS_COLLAPSE = 7
 #: stops of runs that finer steps rescue 0.35-0.66, of runs that they do not 0.93-1.82 (benchmarks/results/
 #: stops.md, from the cases of random_box.md, pole_collapse.md and reversal_steps.md; tests/test_stops.py)
 RESOLUTION_LIMIT = 0.8
+#: the largest curvature x node spacing over a completed run above which its results are under-resolved
+#: (``sharpened``): at the phase maps' resolution, runs that agree with n = 32 peak at 0.40-0.84, those that
+#: pass the converged pole collapse or differ from n = 32 by 3-6 % in the final aspect ratio at 1.00-1.22
+#: (benchmarks/results/sharpening.md)
+SHARPENED_LIMIT = 0.9
 STATUS_MESSAGES = {
     STATUS_OK: "ok",
     STATUS_NAN: "non-finite values (numerical blow-up): reduce dt or increase n",
@@ -89,6 +94,22 @@ STATUS_MESSAGES = {
 }
 
 
+def sharpened(peak_resolution) -> bool:
+    """Whether a run's shape sharpened to about one node spacing (State.peak_resolution above
+    SHARPENED_LIMIT): its results from then on are under-resolved even where it completed."""
+    return bool(float(peak_resolution) > SHARPENED_LIMIT)
+
+
+def sharpened_warning(peak_resolution, peak_time) -> str:
+    """'' or the warning of a run whose shape sharpened (``sharpened``)."""
+    if not sharpened(peak_resolution):
+        return ""
+    return (f"the shape sharpened to a curvature radius of {1.0 / float(peak_resolution):.2g} node spacings at t = "
+            f"{float(peak_time):.6g} (curvature x spacing above integrate.SHARPENED_LIMIT = {SHARPENED_LIMIT}): "
+            "the results from then on are under-resolved (a polar dimple's rim or a tip); rerun with a larger n "
+            "(sweeps: jaxves.sweep.refine_stops reruns such members)")
+
+
 class State(eqx.Module):
     """Integrator state: current and previous shapes and potentials, current tension (arrays (n+1,))."""
 
@@ -107,6 +128,8 @@ class State(eqx.Module):
     volume0: jax.Array
     status: jax.Array
     fail_time: jax.Array
+    peak_resolution: jax.Array  # max over the accepted steps of ``resolution`` (shape sharpness)
+    peak_time: jax.Array  # end time of the step where it peaked
 
     @property
     def shape(self) -> Shape:
@@ -121,7 +144,8 @@ def initial_state(shape: Shape, phi=None) -> State:
         r=shape.r, z=shape.z, phi=phi, r_prev=shape.r, z_prev=shape.z, phi_prev=phi, zeta=jnp.zeros_like(shape.r),
         log_pores=jnp.zeros_like(shape.r), log_pores_prev=jnp.zeros_like(shape.r),
         dt_prev=f64(jnp.inf), t=f64(0.0), area0=f64(area(shape)), volume0=f64(volume(shape)),
-        status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan))
+        status=jnp.asarray(STATUS_OK, dtype=jnp.int32), fail_time=f64(jnp.nan),
+        peak_resolution=f64(resolution(shape)), peak_time=f64(0.0))
 
 
 def resolve_symmetry(shapes, numerics):
@@ -196,6 +220,7 @@ class Stepper(eqx.Module):
                      if self.physics.poration is not None else None)
         frozen = Shape(x_star[:n1], x_star[n1:])
         geo = geometry(frozen)
+        sharpness = _resolution(geo, n1)
         layers = quadrature.layer_operators(rule, frozen, mirror=numerics.mirror)
         if numerics.field_model == "averaged":
             phi_new, tau_n, tau_t = self._averaged(frozen, geo, layers, level)
@@ -218,6 +243,8 @@ class Stepper(eqx.Module):
         ok = (state.status == STATUS_OK) & (status == STATUS_OK) & (dt > 0)
         failed_now = (state.status == STATUS_OK) & (status != STATUS_OK) & (dt > 0)
 
+        sharper = ok & (sharpness > state.peak_resolution)
+
         def keep(new, old):
             return jnp.where(ok, new, old)
 
@@ -229,7 +256,9 @@ class Stepper(eqx.Module):
             dt_prev=keep(jnp.asarray(dt, jnp.float64), state.dt_prev),
             t=keep(state.t + dt, state.t), area0=state.area0, volume0=state.volume0,
             status=jnp.where(failed_now, status, state.status).astype(jnp.int32),
-            fail_time=jnp.where(failed_now, state.t + dt, state.fail_time))
+            fail_time=jnp.where(failed_now, state.t + dt, state.fail_time),
+            peak_resolution=jnp.where(sharper, sharpness, state.peak_resolution),
+            peak_time=jnp.where(sharper, state.t + dt, state.peak_time))
         return new_state, StepFields(fields=after, angles=angles, relabelled=relabelled & ok, advanced=ok)
 
     def _charge(self, frozen, geo, layers, phi_hat, pores_hat, level, gamma, dt):
@@ -375,8 +404,13 @@ class Stepper(eqx.Module):
 def resolution(shape: Shape):
     """max over the nodes of max(|k1|, |k2|) ds, ds = |dX/dalpha| pi / n the node spacing: about 1 where
     the curvature radius is one node spacing."""
-    geo = geometry(shape)
-    spacing = geo.speed * jnp.pi / (shape.r.shape[-1] - 1)
+    return _resolution(geometry(shape), shape.r.shape[-1])
+
+
+def _resolution(geo, n1: int):
+    """``resolution`` from the shape's geometry (n1 = n + 1 nodes). The step takes it on the extrapolated
+    shape at which it evaluates its operators (State.peak_resolution: the running maximum)."""
+    spacing = geo.speed * jnp.pi / (n1 - 1)
     return jnp.max(jnp.maximum(jnp.abs(geo.k1), jnp.abs(geo.k2)) * spacing)
 
 

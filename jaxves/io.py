@@ -30,7 +30,8 @@ preset, physics_<name> for each scalar Physics field, poration (JSON of the
 dimensionless jaxves.Poration parameters, '' without poration), numerics_<name> for each
 Numerics field, pulse (its ``describe()``), pulse_kind, pulse_switch_times,
 pulse_levels, pulse_rise_time, t_end, t_reached, complete, status, fail_time,
-message, sequence, final_shape_kind, result_metadata (JSON of
+message, peak_resolution / peak_time / warning (the largest curvature x node spacing, when, and
+the warning where the shape sharpened to about one node spacing), sequence, final_shape_kind, result_metadata (JSON of
 ``Result.metadata``), dimensional_<field> plus the derived scales
 dimensional_t_c_s / dimensional_potential_scale_V when a DimensionalSetup is
 given, and any extra attributes passed to :func:`save`.
@@ -231,6 +232,9 @@ def to_dataset(result, *, physics, numerics, pulse, preset=None, dimensional=Non
         "status": int(result.status),
         "fail_time": float(result.fail_time),
         "message": str(result.message),
+        "peak_resolution": float(result.peak_resolution),
+        "peak_time": float(result.peak_time),
+        "warning": result.warning,
         "sequence": result.sequence,
         "final_shape_kind": result.final_shape_kind if t.size else "",
         "result_metadata": json.dumps(result.metadata),
@@ -297,7 +301,8 @@ def from_dataset(ds):
         raise ValueError(f"not a jaxves result file (format attribute {fmt!r}, expected one of {READABLE_FORMATS})")
     arrays = {name: np.asarray(ds[name].values) for name in VARIABLES}
     result = Result(**arrays, status=int(_get(a, "status")), fail_time=float(_get(a, "fail_time")),
-                    message=str(_get(a, "message")), metadata=json.loads(a["result_metadata"]))
+                    message=str(_get(a, "message")), metadata=json.loads(a["result_metadata"]),
+                    peak_resolution=float(a.get("peak_resolution", np.nan)), peak_time=float(a.get("peak_time", np.nan)))
     physics = {k[len("physics_"):]: _get(a, k) for k in a if k.startswith("physics_")}
     numerics = {k[len("numerics_"):]: _get(a, k) for k in a if k.startswith("numerics_")}
     for name in _BOOLEAN_NUMERICS & numerics.keys():  # netCDF attributes store booleans as integers
@@ -315,7 +320,7 @@ def from_dataset(ds):
         dimensional = DimensionalSetup(**{k: v for k, v in dim.items() if k in fields})
     standard = {"format", "Conventions", "title", "jaxves_version", "jax_version", "created", "preset", "pulse",
                 "pulse_kind", "pulse_spec", "pulse_switch_times", "pulse_levels", "pulse_rise_time", "t_end", "t_reached", "complete",
-                "status", "fail_time", "message", "sequence", "final_shape_kind", "result_metadata", "poration"}
+                "status", "fail_time", "message", "peak_resolution", "peak_time", "warning", "sequence", "final_shape_kind", "result_metadata", "poration"}
     extra = {k: _get(a, k) for k in a
              if k not in standard and not k.startswith(("physics_", "numerics_", "dimensional_"))}
     info = dict(
@@ -366,6 +371,9 @@ SWEEP_SCALARS = {  # name -> (dtype, fill, units, long_name)
     "time_of_min_aspect_ratio": (np.float64, np.nan, "t_c", "time of the minimum aspect ratio"),
     "area_drift": (np.float64, np.nan, "1", "max |A / A0 - 1| over the run"),
     "volume_drift": (np.float64, np.nan, "1", "max |V / V0 - 1| over the run"),
+    "peak_resolution": (np.float64, np.nan, "1", "largest curvature x node spacing over the steps (above "
+                        "integrate.SHARPENED_LIMIT: the shape sharpened to about one node spacing)"),
+    "peak_time": (np.float64, np.nan, "t_c", "time of peak_resolution"),
     "steps": (np.int32, 0, "1", "time steps of the member (without padding)"),
     "dt_max": (np.float64, np.nan, "t_c", "largest time step of the member"),
 }

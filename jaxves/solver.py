@@ -43,7 +43,7 @@ from ._checks import check_range, is_concrete, require_x64
 from .config import Numerics, Physics
 from .geometry import Shape, with_resolution
 from .integrate import (STATUS_MESSAGES, STATUS_OK, State, StepFields, initial_state, make_step, relabelled_history,
-                        resolve_symmetry)
+                        resolve_symmetry, sharpened_warning)
 from .pulses import Pulse
 
 __all__ = ["SaveAt", "Solution", "solve", "plan_steps"]
@@ -78,6 +78,8 @@ class Solution(eqx.Module):
     state), or None; state: the final integrator State (``state.shape``: the final Shape);
     status: integer STATUS_* code (0 ok; ``integrate.STATUS_MESSAGES``), one per vmap member;
     fail_time: time of the failed step (nan if none); steps_taken: steps that advanced;
+    state.peak_resolution / state.peak_time: the largest curvature x node spacing over the steps and
+    when (``warning``: set where it passed ``integrate.SHARPENED_LIMIT``);
     steps_rejected: steps the error control rejected (0 with fixed steps).
     After a failure the state stays at the last good step and later saved values are nan.
     With error-controlled steps (numerics.rtol > 0) ``steps`` has numerics.max_steps entries,
@@ -107,6 +109,11 @@ class Solution(eqx.Module):
         if status == STATUS_OK:
             return "ok"
         return f"stopped at t = {float(self.fail_time):.6g}: {STATUS_MESSAGES[status]}"
+
+    @property
+    def warning(self) -> str:
+        """'' or the warning that the shape sharpened to about one node spacing (host-side; one member)."""
+        return sharpened_warning(self.state.peak_resolution, self.state.peak_time)
 
     @property
     def sequence(self) -> str:

@@ -310,7 +310,8 @@ def _member_run(inputs, numerics, unit, t_end):
                     SaveAt(steps=True), n_steps=(steps,), checkpoint_every=steps)
     state = sol.state
     out = {k: sol.steps[k] for k in ("t", "aspect_ratio", "pole_ratio", "area", "volume")}
-    out.update(status=state.status, fail_time=state.fail_time, t_reached=state.t, r=state.r, z=state.z)
+    out.update(status=state.status, fail_time=state.fail_time, t_reached=state.t, r=state.r, z=state.z,
+               peak_resolution=state.peak_resolution, peak_time=state.peak_time)
     return out
 
 
@@ -387,6 +388,7 @@ def _summarise(raw: dict, i: int, init: dict, series_t: np.ndarray, adaptive: bo
     taken = dict(steps=t.size - 1, dt_max=float(np.max(np.diff(t), initial=0.0))) if adaptive else {}
     return dict(**taken,
         status=status, fail_time=float(raw["fail_time"][i]), t_reached=t_reached,
+        peak_resolution=float(raw["peak_resolution"][i]), peak_time=float(raw["peak_time"][i]),
         sequence=transition_sequence(arf), sequence_pole=transition_sequence(prf),
         final_kind=("prolate" if final_ar >= 1.0 else "oblate") if np.isfinite(final_ar) else "",
         final_aspect_ratio=final_ar, final_pole_ratio=float(prf[-1]) if prf.size else np.nan,
@@ -498,37 +500,41 @@ def run_points(base_physics: Physics, make_pulse, points: dict, t_end: float, nu
 
 def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, path_of, *, tolerance: float = 0.05,
                  **sweep_options) -> dict:
-    """Rerun the members of the sweep ``ds`` that stopped (status != 0) at each finer Numerics of ``levels`` in
-    turn, until each completes or stops at the same time (within ``tolerance``) at two successive levels.
+    """Rerun the members of the sweep ``ds`` that stopped (status != 0) or completed through a shape sharpened to
+    about one node spacing (``peak_resolution`` above ``integrate.SHARPENED_LIMIT``) at each finer Numerics of
+    ``levels`` in turn, until each completes unsharpened or stops at the same time (within ``tolerance``) at two
+    successive levels.
 
     A stop that stays put as the resolution is refined is an event of the model that no resolution passes
     (the pole collapse: README, Known limitations); one that moves or goes away was the sweep's resolution
     limit. Each level is a sweep of the members still pending (``run_sweep`` over their grid points,
     product=False, into ``path_of(level_index, numerics)``; a file of other points there is started again);
     ``sweep_options`` go to every ``run_sweep`` (branch, shape, devices, progress, ...). Returns {member:
-    dict(outcome 'completed' / 'converged stop' / 'unresolved', stops [(level name, status, time)], and
-    where not unresolved the sequence and final shape of the last run and its level)}.
+    dict(outcome 'completed' / 'converged stop' / 'unresolved', stops [(level name, status or 'sharpened',
+    time of the stop or of the peak)], and where not unresolved the sequence and final shape of the last run
+    and its level)}.
     """
-    pending = [int(i) for i in np.nonzero(ds["status"].values != 0)[0]]
+    pending = [int(i) for i in np.nonzero(_needs_refinement(ds))[0]]
     base = _level_name(ds.attrs["numerics_n"], ds.attrs["numerics_dt"], ds.attrs.get("numerics_rtol", 0.0))
-    out = {i: dict(stops=[(base, int(ds["status"][i]), float(ds["fail_time"][i]))]) for i in pending}
+    out = {i: dict(stops=[_outcome_of(ds, i, base)]) for i in pending}
     names = json.loads(ds.attrs["grid_names"])
     for k, numerics in enumerate(levels):
         if not pending:
             break
         points = {name: ds[name].values[pending] for name in names}
         other = run_points(base_physics, make_pulse, points, t_end, numerics, path_of(k, numerics), **sweep_options)
-        name, still = _level_name(numerics.n, numerics.dt, numerics.rtol), []
+        name, still, refine = _level_name(numerics.n, numerics.dt, numerics.rtol), [], _needs_refinement(other)
         for j, i in enumerate(pending):
-            status, stop = int(other["status"][j]), float(other["fail_time"][j])
             reached = dict(sequence=str(other["sequence"][j].values), final_kind=str(other["final_kind"][j].values),
                            level=name)
-            if status == 0:
+            if not refine[j]:
                 out[i].update(outcome="completed", **reached)
                 continue
-            previous = out[i]["stops"][-1][2]
-            out[i]["stops"].append((name, status, stop))
-            if k > 0 and abs(stop - previous) <= tolerance:  # two refinement levels, not the sweep's own
+            previous = out[i]["stops"][-1]
+            out[i]["stops"].append(_outcome_of(other, j, name))
+            status, stop = out[i]["stops"][-1][1:]
+            stopped_twice = status != SHARPENED and previous[1] != SHARPENED
+            if k > 0 and stopped_twice and abs(stop - previous[2]) <= tolerance:  # two refinements, not the sweep's own
                 out[i].update(outcome="converged stop", **reached)
             else:
                 still.append(i)
@@ -536,6 +542,26 @@ def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, pa
     for i in pending:
         out[i]["outcome"] = "unresolved"
     return out
+
+
+#: the outcome of a member that completed through a shape sharpened to about one node spacing (refine_stops)
+SHARPENED = "sharpened"
+
+
+def _needs_refinement(ds) -> np.ndarray:
+    """Members that stopped or completed sharpened (a file without peak_resolution: the stopped ones)."""
+    stopped = ds["status"].values != 0
+    if "peak_resolution" not in ds:
+        return stopped
+    return stopped | (ds["peak_resolution"].values > integrate.SHARPENED_LIMIT)
+
+
+def _outcome_of(ds, i: int, level: str) -> tuple:
+    """(level, status, stop time) of a stopped member, (level, SHARPENED, time of the peak) of a sharpened one."""
+    status = int(ds["status"][i])
+    if status != 0:
+        return level, status, float(ds["fail_time"][i])
+    return level, SHARPENED, float(ds["peak_time"][i])
 
 
 def with_refinements(ds, refined: dict):
@@ -789,7 +815,8 @@ def _continue_file(store: dict, out_path: str, fingerprint: str, engine: str) ->
                           "the members computed before and after the change may differ slightly", stacklevel=3)
         engine = engines + "," + engine if engines else engine
     for name in list(SWEEP_SCALARS) + ["aspect_ratio_series", "pole_ratio_series", "final_r", "final_z"]:
-        store[name] = old[name].values.copy()
+        if name in old:  # a file written before a field was added keeps its fill value
+            store[name] = old[name].values.copy()
     for name in SWEEP_STRINGS:  # empty strings may come back as NaN or None
         store[name] = np.asarray(["" if (isinstance(s, float) or s is None) else str(s) for s in old[name].values],
                                  dtype=object)

@@ -16,9 +16,9 @@ SHARP = jaxves.Physics(nu=0.79396988970039, chi=0.0032356520474650105, beta=4.90
 SHARP_PULSE = pulses.unipolar(0.9612213154308704 * float(SHARP.t_m))
 
 
-def _run(physics, pulse, t_end, n, dt, **kw):
+def _run(physics, pulse, t_end, n, dt, saveat=None, **kw):
     return jaxves.solve(jaxves.initial_shape(float(physics.nu), n), physics, pulse, t_end,
-                        jaxves.Numerics(n=n, dt=dt, **kw))
+                        jaxves.Numerics(n=n, dt=dt, **kw), saveat)
 
 
 def test_resolution_is_the_curvature_radius_in_node_spacings():
@@ -27,6 +27,7 @@ def test_resolution_is_the_curvature_radius_in_node_spacings():
         sphere = jaxves.sphere(n)
         shape = Shape(radius * sphere.r, radius * sphere.z)
         np.testing.assert_allclose(float(integrate.resolution(shape)), np.pi / n, rtol=1e-10)
+        np.testing.assert_allclose(float(integrate.initial_state(shape).peak_resolution), np.pi / n, rtol=1e-10)
 
 
 def test_a_sharpening_shape_stops_as_a_spatial_limit_that_n_lifts():
@@ -38,7 +39,17 @@ def test_a_sharpening_shape_stops_as_a_spatial_limit_that_n_lifts():
         assert int(sol.status) == integrate.STATUS_RESOLUTION and "increase n" in sol.message
         assert 4.0 < float(sol.fail_time) < 4.6
         assert float(integrate.resolution(sol.state.shape)) > integrate.RESOLUTION_LIMIT
-    assert _run(SHARP, SHARP_PULSE, 6.0, 48, 0.05).ok
+        assert float(sol.state.peak_resolution) >= float(integrate.resolution(sol.state.shape))
+    frame_ts = np.arange(0.05, 6.0, 0.05)
+    sol = _run(SHARP, SHARP_PULSE, 6.0, 48, 0.05, saveat=jaxves.SaveAt(frames=frame_ts))
+    assert sol.ok
+    # the running peak over the steps (taken on each step's extrapolated shape) is the peak over the shapes
+    # saved every step (4 % apart at most: the saved shapes lie 0.05 apart and the peak falls between two)
+    saved = [float(integrate.resolution(Shape(r, z))) for r, z in zip(sol.frames["r"], sol.frames["z"])]
+    peak = float(sol.state.peak_resolution)
+    assert max(saved) <= peak * 1.005 and peak <= 1.04 * max(saved)
+    assert abs(float(sol.state.peak_time) - frame_ts[int(np.argmax(saved))]) <= 0.05
+    assert bool(sol.warning) == (peak > integrate.SHARPENED_LIMIT)
 
 
 def test_a_time_step_error_keeps_its_own_message():

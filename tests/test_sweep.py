@@ -16,6 +16,7 @@ import equinox as eqx
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import xarray as xr
 
 import jaxves
 from jaxves import cli, integrate, io, pulses, sweep
@@ -227,17 +228,32 @@ def test_error_controlled_members_equal_their_own_runs(tmp_path):
                         str(tmp_path / "rise.nc"))
 
 
+def test_members_to_refine_are_the_stopped_and_the_sharpened():
+    """refine_stops takes the members that stopped and those that completed with a peak curvature x node
+    spacing above integrate.SHARPENED_LIMIT (a file written before the field existed: the stopped ones)."""
+    limit = integrate.SHARPENED_LIMIT
+    ds = xr.Dataset({"status": ("member", [0, 6, 0, 0]), "fail_time": ("member", [np.nan, 3.0, np.nan, np.nan]),
+                     "peak_resolution": ("member", [0.5, 1.3, limit * 1.01, limit * 0.99]),
+                     "peak_time": ("member", [1.0, 2.9, 7.5, 4.0])})
+    assert list(sweep._needs_refinement(ds)) == [False, True, True, False]
+    assert list(sweep._needs_refinement(ds.drop_vars("peak_resolution"))) == [False, True, False, False]
+    assert sweep._outcome_of(ds, 1, "n=24") == ("n=24", 6, 3.0)
+    assert sweep._outcome_of(ds, 2, "n=24") == ("n=24", sweep.SHARPENED, 7.5)
+
+
 @pytest.mark.slow  # ~25 s: three compiled sweeps
 def test_refine_stops_separates_resolution_limits_from_converged_stops(tmp_path):
     """sweep.refine_stops reruns the stopped members at finer settings in turn: a member stopped by the
     sweep's own limit (here a drift guard of 1e-6) completes at the first level; one that blows up in its
     first step at every level (beta = 1e4) stops at the same time (within 0.05) at both levels: a converged
-    stop, drawn as its own category by with_refinements."""
+    stop, drawn as its own category by with_refinements. A completed member marked sharpened (its
+    peak_resolution set above the limit) is rerun and completes at the first level."""
     quick = dict(n=16, optimise=False)
-    grid = {"beta": np.array([1.0, 1e4])}
+    grid = {"beta": np.array([1.0, 1e4, 1.0])}
     ds = sweep.run_sweep(BASE, lambda: pulses.unipolar(0.78), grid, T_END,
                          jaxves.Numerics(dt=0.1, max_area_drift=1e-6, **quick), str(tmp_path / "map.nc"))
     assert np.all(ds["status"].values != 0)
+    ds["status"][2], ds["peak_resolution"][2] = 0, 2 * integrate.SHARPENED_LIMIT
     levels = [jaxves.Numerics(dt=0.1, **quick), jaxves.Numerics(dt=0.05, **quick)]
     refined = sweep.refine_stops(ds, BASE, lambda: pulses.unipolar(0.78), T_END, levels,
                                  lambda k, numerics: str(tmp_path / f"level{k}.nc"))
@@ -245,7 +261,8 @@ def test_refine_stops_separates_resolution_limits_from_converged_stops(tmp_path)
     assert refined[1]["outcome"] == "converged stop" and len(refined[1]["stops"]) == 3
     (_, _, first), (_, _, second) = refined[1]["stops"][1:]
     assert abs(first - second) <= 0.05
+    assert refined[2]["outcome"] == "completed" and refined[2]["stops"][0][1] == sweep.SHARPENED
     both = sweep.with_refinements(ds, refined)
-    assert list(both["status"].values) == [0, 0]
-    assert list(both["sequence"].values) == [refined[0]["sequence"], "converged stop"]
-    assert list(ds["status"].values != 0) == [True, True]  # the sweep's own dataset is left as it was
+    assert list(both["status"].values) == [0, 0, 0]
+    assert list(both["sequence"].values) == [refined[0]["sequence"], "converged stop", refined[2]["sequence"]]
+    assert list(ds["status"].values != 0) == [True, True, False]  # the sweep's own dataset is left as it was
