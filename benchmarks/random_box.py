@@ -27,7 +27,7 @@ import warnings  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import pulses  # noqa: E402
+from jaxves import integrate, pulses  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 LOG_UNIFORM = {"chi": (1e-3, 1.0), "beta": (0.3, 10.0), "sigma_r": (0.01, 100.0), "lam": (0.1, 10.0),
@@ -66,7 +66,8 @@ def run(member, n, dt, rtol=0.0):
         warnings.simplefilter("ignore")
         res = jaxves.simulate(None, physics, pulse, t_end, numerics, save_every=t_end / 20, throw=False)
     return dict(status=int(res.status), message=res.message, t_reached=float(res.t[-1]), t_end=t_end,
-                final_ar=float(res.aspect_ratio[-1]), sequence=res.sequence, cpu=time.process_time() - t0)
+                final_ar=float(res.aspect_ratio[-1]), sequence=res.sequence, peak=res.peak_resolution,
+                sharpened=bool(res.warning), cpu=time.process_time() - t0)
 
 
 def main(argv=None):
@@ -94,6 +95,8 @@ def main(argv=None):
     checked = [r for r in done if r["fine"]["status"] == 0]
     agree = [r for r in checked if abs(r["coarse"]["final_ar"] - r["fine"]["final_ar"]) <= 1e-2
              and r["coarse"]["sequence"] == r["fine"]["sequence"]]
+    flagged = [r for r in done if r["coarse"]["sharpened"]]
+    flagged_disagreeing = [r for r in flagged if r in checked and r not in agree]
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     command = "python benchmarks/random_box.py " + " ".join(sys.argv[1:] if argv is None else argv)
     with open(args.out + ".json", "w") as fh:
@@ -105,16 +108,20 @@ def main(argv=None):
              + (f"error-controlled steps rtol = atol = {args.rtol:g} (largest step 0.5), " if args.rtol else "dt = 0.05, ")
              + "completed members rerun at n = 32, dt = 0.025 ('agree': final AR within 1e-2 and the same sequence).", "",
              f"Completed {len(done)} of {len(rows)}; fine rerun completed {len(checked)}, agreeing {len(agree)}; "
+             f"flagged as sharpened (peak curvature x node spacing above integrate.SHARPENED_LIMIT = "
+             f"{integrate.SHARPENED_LIMIT}: under-resolved) {len(flagged)} of the completed, {len(flagged_disagreeing)} "
+             f"of the {len(checked) - len(agree)} that disagree; "
              f"CPU {sum(r['coarse']['cpu'] for r in rows):.0f} s coarse, "
              f"{sum(r['fine']['cpu'] for r in done):.0f} s fine.", "",
              "| seed | chi | beta | sigma_r | lam | eps_r | nu | pulse | t_end | status | t reached | AR | seq | "
-             "fine AR | fine seq | message |", "|" + "---|" * 16]
+             "peak | fine AR | fine seq | fine peak | message |", "|" + "---|" * 18]
     for r in rows:
         c, f = r["coarse"], r.get("fine", {})
         lines.append(f"| {r['seed']} | {r['chi']:.3g} | {r['beta']:.3g} | {r['sigma_r']:.3g} | {r['lam']:.3g} | "
                      f"{r['eps_r']:.3g} | {r['nu']:.3f} | {r['kind']} | {c['t_end']:.0f} | {c['status']} | "
-                     f"{c['t_reached']:.4g} | {c['final_ar']:.4f} | {c['sequence']} | "
+                     f"{c['t_reached']:.4g} | {c['final_ar']:.4f} | {c['sequence']} | {c['peak']:.3f} | "
                      f"{f.get('final_ar', float('nan')):.4f} | {f.get('sequence', '')} | "
+                     f"{f.get('peak', float('nan')):.3f} | "
                      f"{'' if c['status'] == 0 else c['message'][:60]} |")
     with open(args.out + ".md", "w") as fh:
         fh.write("\n".join(lines) + "\n")

@@ -688,6 +688,8 @@ def summary(spec: RunSpec, result, wall: float) -> str:
     text += f"Reached t = {t_reached:.4g} of {spec.t_end:g} in {wall:.1f} s wall time ({steps} steps). "
     if result.status != 0:
         text += f"The run went unstable: {result.message}. "
+    elif result.warning:
+        text += f"Warning: {result.warning}. "
     text += (f"Transition sequence {result.sequence or '-'}; final shape {result.final_shape_kind} with aspect ratio "
              f"{ar:.4f}")
     if abs(pr - ar) > 1e-3:
@@ -1232,7 +1234,9 @@ def cmd_sweep(args) -> int:
         return 130
     seqs, counts = np.unique(np.asarray(ds["sequence"].values, dtype=str), return_counts=True)
     failed = int(np.sum(ds["status"].values != 0))
-    print(f"wrote {args.out}: {ds.sizes['member']} members, {failed} failed; sequences "
+    sharpened = int(np.sum(sweep.needs_refinement(ds) & (ds["status"].values == 0)))
+    print(f"wrote {args.out}: {ds.sizes['member']} members, {failed} failed, {sharpened} completed through a shape "
+          "sharpened to about one node spacing (under-resolved: jaxves.sweep.refine_stops reruns them); sequences "
           + ", ".join(f"{s}: {c}" for s, c in zip(seqs, counts)))
     if args.plot and args.pulse != "dc":
         plot.pulse_phase_maps(ds, label, t_m).savefig(args.plot, dpi=150)

@@ -10,8 +10,8 @@ LLVM at optimisation level 1. Measured (benchmarks/results/speed.md, sections 1 
 docs/speed.md for the run before): the stress-free shape's XLA compile 1.22 -> 0.97 s, the
 start's 1.20 -> 0.71 s; the stepping program's 3.94 -> 2.77 s (n = 24) at 1.75x the time per
 step (the run before: 3.93 -> 2.11 s, 1.94x), which is why it uses them only when asked
-(``Numerics(optimise=False)``: short runs, first looks, notebooks being edited; it applies to
-``jaxves.solve``, ``jaxves.simulate`` and sweeps).
+(``Numerics(optimise=False)``: short runs, first looks, notebooks being edited, tests; it applies to
+``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``).
 
 On other back ends than the CPU the options are XLA's defaults (not measured there).
 """
@@ -54,13 +54,20 @@ def jit(fn=None, *, quick: bool = False, **jit_kwargs):
     return call
 
 
-def stepping(fn):
-    """A program whose first argument is a ``Stepper``: compiled optimised unless its
-    ``numerics.optimise`` is False (then ``QUICK``)."""
-    optimised, quick = jit(fn), jit(fn, quick=True)
+def by_numerics(numerics_of):
+    """Decorator: the program compiled optimised unless ``numerics_of(*args, **kwargs).optimise`` is False
+    (then ``QUICK``): for the programs that run the steps (``Numerics.optimise``)."""
+    def wrap(fn):
+        optimised, quick = jit(fn), jit(fn, quick=True)
 
-    @functools.wraps(fn)
-    def call(stepper, *args, **kwargs):
-        return (optimised if stepper.numerics.optimise else quick)(stepper, *args, **kwargs)
+        @functools.wraps(fn)
+        def call(*args, **kwargs):
+            return (optimised if numerics_of(*args, **kwargs).optimise else quick)(*args, **kwargs)
 
-    return call
+        return call
+
+    return wrap
+
+
+#: a program whose first argument is a ``Stepper`` (``by_numerics`` of its numerics)
+stepping = by_numerics(lambda stepper, *args, **kwargs: stepper.numerics)

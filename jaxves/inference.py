@@ -43,7 +43,7 @@ import jax.numpy as jnp
 import numpy as np
 import optimistix as optx
 
-from . import quantities, theory
+from . import compilation, quantities, theory
 from ._checks import require_x64
 from .config import Numerics, Physics
 from .geometry import Shape, with_resolution
@@ -527,7 +527,7 @@ def _misfits(points, names, box, setting, signal, times, data, weights) -> np.nd
                                       n_steps))
 
 
-@eqx.filter_jit
+@compilation.by_numerics(lambda points, names, box, setting, *rest: setting.numerics)
 def _batched_misfit(points, names, box, setting, signal, times, data, weights, n_steps):
     def chi2(u):
         r, ok = _weighted_residuals(u, names, box, setting, signal, times, data, weights, n_steps)
@@ -575,7 +575,7 @@ def _concrete_x(u, names, box) -> dict:
     return {k: float(v) for k, v in _to_x(u, names, box).items()}
 
 
-@eqx.filter_jit
+@compilation.by_numerics(lambda u0, names, box, setting, *rest: setting.numerics)
 def _least_squares(u0, names, box, setting, signal, times, data, weights, rtol, max_steps, n_steps):
     """(u, weighted residuals and their Jacobian at u, iterations, success) of Levenberg-Marquardt from u0."""
     def residuals(u):  # a point that does not count gets a residual that no step accepts

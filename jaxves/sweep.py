@@ -154,6 +154,7 @@ __all__ = [
     "run_sweep",
     "run_points",
     "refine_stops",
+    "needs_refinement",
     "with_refinements",
 ]
 
@@ -514,7 +515,7 @@ def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, pa
     time of the stop or of the peak)], and where not unresolved the sequence and final shape of the last run
     and its level)}.
     """
-    pending = [int(i) for i in np.nonzero(_needs_refinement(ds))[0]]
+    pending = [int(i) for i in np.nonzero(needs_refinement(ds))[0]]
     base = _level_name(ds.attrs["numerics_n"], ds.attrs["numerics_dt"], ds.attrs.get("numerics_rtol", 0.0))
     out = {i: dict(stops=[_outcome_of(ds, i, base)]) for i in pending}
     names = json.loads(ds.attrs["grid_names"])
@@ -523,7 +524,7 @@ def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, pa
             break
         points = {name: ds[name].values[pending] for name in names}
         other = run_points(base_physics, make_pulse, points, t_end, numerics, path_of(k, numerics), **sweep_options)
-        name, still, refine = _level_name(numerics.n, numerics.dt, numerics.rtol), [], _needs_refinement(other)
+        name, still, refine = _level_name(numerics.n, numerics.dt, numerics.rtol), [], needs_refinement(other)
         for j, i in enumerate(pending):
             reached = dict(sequence=str(other["sequence"][j].values), final_kind=str(other["final_kind"][j].values),
                            level=name)
@@ -548,7 +549,7 @@ def refine_stops(ds, base_physics: Physics, make_pulse, t_end: float, levels, pa
 SHARPENED = "sharpened"
 
 
-def _needs_refinement(ds) -> np.ndarray:
+def needs_refinement(ds) -> np.ndarray:
     """Members that stopped or completed sharpened (a file without peak_resolution: the stopped ones)."""
     stopped = ds["status"].values != 0
     if "peak_resolution" not in ds:

@@ -12,10 +12,12 @@ t_end = 44), maps over beta and w / t_m (t_m = 10.5):
   the boundaries of the map, the others spread over it, rerun at a finer
   resolution (default n = 32, dt = 0.025; optionally at further candidate
   resolutions), saved as phase_<type>_check_n<N>_dt<DT>.nc;
-* the members that stop on a map rerun at n = 32, 48, 64 in turn (``--refine``,
-  ``jaxves.sweep.refine_stops``) until each completes or its stop converges (an
-  event of the model, its own category): phase_<type>_refined.png and the
-  refinement table;
+* the members that stop on a map, or complete through a shape sharpened to about
+  one node spacing (``peak_resolution`` above ``jaxves.integrate.SHARPENED_LIMIT``:
+  under-resolved), rerun at n = 32, 48, 64 in turn (``--refine``,
+  ``jaxves.sweep.refine_stops``) until each completes unsharpened or its stop
+  converges (an event of the model, its own category): phase_<type>_refined.png
+  and the refinement table;
 * sweeps/results/phase_summary.md and phase_summary.json: counts, timings and
   the agreement table.
 
@@ -175,11 +177,12 @@ def main(argv=None):
         entry = dict(label=label, file=os.path.relpath(out, root), figure=os.path.relpath(png, root),
                      members=int(ds.sizes["member"]), seconds=round(t_map, 1),
                      failed=int(np.sum(ds["status"].values != 0)),
+                     sharpened=int(np.sum(sweep.needs_refinement(ds) & (ds["status"].values == 0))),
                      categories={s: int(c) for s, c in zip(seqs, counts)},
                      max_area_drift=float(np.nanmax(ds["area_drift"].values)),
                      max_volume_drift=float(np.nanmax(ds["volume_drift"].values)))
         print(f"{label}: {entry['members']} members in {t_map:.0f} s; {entry['categories']}", flush=True)
-        if args.refine and entry["failed"]:
+        if args.refine and (entry["failed"] or entry["sharpened"]):
             refine_files = []
 
             def refine_path(k, num):
@@ -284,7 +287,8 @@ def markdown(s) -> str:
              "so the maps use n = 24, dt = 0.05.", ""]
     for key, e in s["pulses"].items():
         lines += [f"## {e['label']}", "",
-                  f"{e['members']} members in {e['seconds']:.0f} s, {e['failed']} failed; max area drift "
+                  f"{e['members']} members in {e['seconds']:.0f} s, {e['failed']} failed, {e.get('sharpened', 0)} "
+                  f"completed through a shape sharpened to about one node spacing; max area drift "
                   f"{e['max_area_drift']:.2e}, max volume drift {e['max_volume_drift']:.2e}. Files: `{e['file']}`, "
                   f"`{e['figure']}`.", "", "| category | members |", "|---|---|"]
         lines += [f"| {c} | {k} |" for c, k in e["categories"].items()]
@@ -295,12 +299,13 @@ def markdown(s) -> str:
                           f"median {np.median(ft):.2f}, range [{min(ft):.2f}, {max(ft):.2f}]."]
         if "refined" in e:
             r = e["refined"]
-            lines += ["", f"Stopped members rerun at {', '.join(r['levels'])} in turn ({r['seconds']:.0f} s) until each "
-                          f"completes or stops at the same time (within {r['tolerance']:g}) at two successive of these "
+            lines += ["", f"Stopped and sharpened members rerun at {', '.join(r['levels'])} in turn ({r['seconds']:.0f} s) "
+                          f"until each completes unsharpened or stops at the same time (within {r['tolerance']:g}) at two successive of these "
                           f"levels (a converged stop: an event of the model that no resolution passes). Map with the "
                           f"refinements: `{r['figure']}`.", "", "| category | members |", "|---|---|"]
             lines += [f"| {c} | {k} |" for c, k in r["categories"].items()]
-            lines += ["", "| beta | w / t_m | outcome | stops: resolution -> status at t | sequence / shape (at) |",
+            lines += ["", "| beta | w / t_m | outcome | runs: resolution -> status (or sharpened) at t (of the stop "
+                          "or the peak) | sequence / shape (at) |",
                       "|---|---|---|---|---|"]
             for m in r["members"]:
                 stops = "; ".join(f"{level} -> {st} at {t:.3f}" for level, st, t in m["stops"])

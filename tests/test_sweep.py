@@ -235,8 +235,8 @@ def test_members_to_refine_are_the_stopped_and_the_sharpened():
     ds = xr.Dataset({"status": ("member", [0, 6, 0, 0]), "fail_time": ("member", [np.nan, 3.0, np.nan, np.nan]),
                      "peak_resolution": ("member", [0.5, 1.3, limit * 1.01, limit * 0.99]),
                      "peak_time": ("member", [1.0, 2.9, 7.5, 4.0])})
-    assert list(sweep._needs_refinement(ds)) == [False, True, True, False]
-    assert list(sweep._needs_refinement(ds.drop_vars("peak_resolution"))) == [False, True, False, False]
+    assert list(sweep.needs_refinement(ds)) == [False, True, True, False]
+    assert list(sweep.needs_refinement(ds.drop_vars("peak_resolution"))) == [False, True, False, False]
     assert sweep._outcome_of(ds, 1, "n=24") == ("n=24", 6, 3.0)
     assert sweep._outcome_of(ds, 2, "n=24") == ("n=24", sweep.SHARPENED, 7.5)
 
