@@ -11,7 +11,8 @@ docs/speed.md for the run before): the stress-free shape's XLA compile 1.22 -> 0
 start's 1.20 -> 0.71 s; the stepping program's 3.94 -> 2.77 s (n = 24) at 1.75x the time per
 step (the run before: 3.93 -> 2.11 s, 1.94x), which is why it uses them only when asked
 (``Numerics(optimise=False)``: short runs, first looks, notebooks being edited, tests; it applies to
-``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``).
+``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``; the gradients
+of ``jaxves.design.value_and_grad`` take ``optimise=False`` for the same).
 
 On other back ends than the CPU the options are XLA's defaults (not measured there).
 """
@@ -38,6 +39,18 @@ def jit(fn=None, *, quick: bool = False, **jit_kwargs):
     """
     if fn is None:
         return functools.partial(jit, quick=quick, **jit_kwargs)
+    return _by_backend(lambda compiler_options: eqx.filter_jit(fn, compiler_options=compiler_options, **jit_kwargs),
+                       fn, quick)
+
+
+def array_jit(fn, *, quick: bool = False):
+    """``jax.jit`` of ``fn`` (every argument traced, so new values reuse the program); with ``quick``,
+    compiled with ``QUICK`` on the CPU."""
+    return _by_backend(lambda compiler_options: jax.jit(fn, compiler_options=compiler_options), fn, quick)
+
+
+def _by_backend(make, fn, quick: bool):
+    """``make(compiler_options)`` per back end, built at the first call there."""
     compiled = {}
 
     @functools.wraps(fn)
@@ -48,7 +61,7 @@ def jit(fn=None, *, quick: bool = False, **jit_kwargs):
         staged = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((jnp.zeros(()), args, kwargs)))
         key = None if staged else jax.default_backend()
         if key not in compiled:
-            compiled[key] = eqx.filter_jit(fn, compiler_options=None if staged else options(quick), **jit_kwargs)
+            compiled[key] = make(None if staged else options(quick))
         return compiled[key](*args, **kwargs)
 
     return call

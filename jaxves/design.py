@@ -59,6 +59,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import compilation
 from ._checks import require_x64
 from .config import Numerics, Physics
 from .diagnostics import legendre_modes
@@ -364,13 +365,15 @@ def objective(exp: Experiment, build: Callable, loss: Callable, metrics: Mapping
 MODES = ("forward", "reverse")
 
 
-def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = False, jit: bool = True):
+def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = False, jit: bool = True,
+                   optimise: bool = True):
     """(value[, aux]) and gradient of a scalar ``fun(params, *args)`` w.r.t. params.
 
     Returns g with g(params, *args) -> (value, grad) or ((value, aux), grad),
     like jax.value_and_grad. mode "forward" uses jacfwd (p tangents, no tape),
     "reverse" jax.value_and_grad (one backward pass; memory bounded by the
-    Experiment's checkpointing).
+    Experiment's checkpointing). ``optimise=False``: the program compiled quickly (``jaxves.compilation``,
+    like ``Numerics(optimise=False)``): for short runs whose compile dominates.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
@@ -388,7 +391,7 @@ def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = Fals
             grad, out = jac(params, *args)
             return out, grad
 
-    return jax.jit(g) if jit else g
+    return compilation.array_jit(g, quick=not optimise) if jit else g
 
 
 # ----------------------------------------------------------------------------

@@ -111,12 +111,15 @@ different fingerprint raises ValueError (use another path or resume=False).
 
 A member that goes unstable (integrate's status: NaN, drift, axis crossing)
 freezes at its last good state inside the compiled loop and is flagged by its
-status; the other members are unaffected. ``refine_stops`` reruns the members
-that stopped at finer settings in turn, until each completes or stops at the
-same time at two successive settings (a converged stop: an event of the model,
-which ``with_refinements`` draws as its own category); sweeps/phase_diagram.py
-refines its maps so (the BP map: every one of its 17 stops completes at n = 32
-or 48, sweeps/results/phase_summary.md).
+status; the other members are unaffected. Every member also records its
+``peak_resolution`` (the largest curvature x node spacing over its steps): above
+``integrate.SHARPENED_LIMIT`` it completed through an under-resolved shape.
+``refine_stops`` reruns the members that stopped or sharpened at finer settings
+in turn, until each completes unsharpened or stops at the same time at two
+successive settings (a converged stop: an event of the model, which
+``with_refinements`` draws as its own category); sweeps/phase_diagram.py refines
+its maps so (the BP map: of its 17 stops and 108 sharpened members 84 complete,
+41 are converged stops of the pole collapse, sweeps/results/phase_summary.md).
 """
 from __future__ import annotations
 
