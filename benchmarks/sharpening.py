@@ -9,7 +9,8 @@ node spacing over the steps (``State.peak_resolution``; ``integrate.sharpened`` 
 3. UP(w) members of the n = 24 map (a seeded sample: the UP map completes and agrees with its n = 32 checks).
 
 A criterion that tells them apart flags every member of 1, the members of 2 whose n = 24 result differs from
-n = 32, and none of the others.
+n = 32, and none of the others. 4. The seed presets (jaxves.presets) at the default Numerics (n = 32,
+dt = 0.01) and at n = 48, dt = 0.005: converged cases, which no criterion may flag.
 
     python benchmarks/sharpening.py      # -> benchmarks/results/sharpening.{md,json}
 """
@@ -112,17 +113,36 @@ def main():
                 results[label]["largest_unflagged_difference"] = max(
                     (abs(r["final_aspect_ratio"] / r["aspect_ratio_n32"] - 1) for r in unflagged), default=np.nan)
             print(label, {k: v for k, v in results[label].items() if k != "rows"}, flush=True)
-    write(results)
+    write(results, preset_rows())
 
 
-def write(results):
+def preset_rows():
+    """The peak of every preset with a piecewise-constant pulse at the default Numerics and at n = 48."""
+    from jaxves import presets
+
+    rows = []
+    for n, dt in ((32, 0.01), (48, 0.005)):
+        for name in presets.names():
+            p = presets.get(name)
+            if p.pulse.kind == "ac":
+                continue
+            physics = jaxves.Physics(**p.physics)
+            sol = jaxves.solve(jaxves.initial_shape(float(physics.nu), n, p.start, p.branch), physics, p.pulse,
+                               p.t_end, jaxves.Numerics(n=n, dt=dt), jaxves.SaveAt(ts=[p.t_end]))
+            rows.append(dict(preset=name, n=n, dt=dt, status=int(sol.status), peak=float(sol.state.peak_resolution),
+                             peak_time=float(sol.state.peak_time), final_aspect_ratio=float(sol.ys["aspect_ratio"][-1])))
+            print(rows[-1], flush=True)
+    return rows
+
+
+def write(results, presets_):
     out = os.path.join(HERE, "results")
     meta = dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.node(),
                 cpu_count=os.cpu_count(), command="python benchmarks/sharpening.py",
                 resolution=dict(n=sweep.MAP_N, dt=sweep.MAP_DT, t_end=sweep.MAP_T_END),
                 limit=integrate.SHARPENED_LIMIT)
     with open(os.path.join(out, "sharpening.json"), "w") as f:
-        json.dump(dict(meta, groups=results), f, indent=1)
+        json.dump(dict(meta, groups=results, presets=presets_), f, indent=1)
     lines = ["# Sharpened completions: the largest curvature x node spacing of runs at the phase-map resolution", "",
              f"{meta['date']}, {meta['machine']} ({meta['cpu_count']} cores), `{meta['command']}`; n = "
              f"{sweep.MAP_N}, dt = {sweep.MAP_DT}, t_end = {sweep.MAP_T_END}, physics of the phase maps "
@@ -149,6 +169,14 @@ def write(results):
                   f"{x['peak_time']:.2f} | {x['sequence']} | {x['final_aspect_ratio']:.4f} | "
                   + (f"{x['status_n32']}, {x['sequence_n32']}, {x['aspect_ratio_n32']:.4f} |" if "status_n32" in x else "|")
                   for x in r["rows"]]
+    peaks = {n: [x["peak"] for x in presets_ if x["n"] == n] for n in (32, 48)}
+    lines += ["", "## Seed presets", "",
+              f"Peak at n = 32, dt = 0.01 (the default Numerics): {min(peaks[32]):.3f}-{max(peaks[32]):.3f}; at n = 48, "
+              f"dt = 0.005: {min(peaks[48]):.3f}-{max(peaks[48]):.3f} (none flagged: "
+              f"{sum(p > integrate.SHARPENED_LIMIT for p in peaks[32] + peaks[48])}).", "",
+              "| preset | n | status | peak | at t | final AR |", "|---|---|---|---|---|---|"]
+    lines += [f"| {x['preset']} | {x['n']} | {x['status']} | {x['peak']:.3f} | {x['peak_time']:.2f} | "
+              f"{x['final_aspect_ratio']:.5f} |" for x in presets_]
     with open(os.path.join(out, "sharpening.md"), "w") as f:
         f.write("\n".join(lines) + "\n")
 
