@@ -68,9 +68,10 @@ STATUS_COLLAPSE = 7
 #: stops.md, from the cases of random_box.md, pole_collapse.md and reversal_steps.md; tests/test_stops.py)
 RESOLUTION_LIMIT = 0.8
 #: the largest curvature x node spacing over a completed run above which its results are under-resolved
-#: (``sharpened``): at the phase maps' resolution, runs that agree with n = 32 peak at 0.40-0.84, those that
-#: pass the converged pole collapse or differ from n = 32 by 3-6 % in the final aspect ratio at 1.00-1.22
-#: (benchmarks/results/sharpening.md)
+#: (``sharpened``): at the phase maps' resolution the runs that pass the converged pole collapse peak at
+#: 1.00-1.21 and every BP run whose result differs from n = 32 (its sequence, or > 2 % in the final aspect
+#: ratio) above 0.9, while the unflagged ones stay within 1.54 % (peaks up to 0.894); the seed presets at
+#: the default Numerics peak at 0.24-0.54 (benchmarks/results/sharpening.md)
 SHARPENED_LIMIT = 0.9
 STATUS_MESSAGES = {
     STATUS_OK: "ok",
