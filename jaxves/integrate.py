@@ -95,15 +95,16 @@ STATUS_MESSAGES = {
 }
 
 
-def sharpened(peak_resolution) -> bool:
+def sharpened(peak_resolution):
     """Whether a run's shape sharpened to about one node spacing (State.peak_resolution above
-    SHARPENED_LIMIT): its results from then on are under-resolved even where it completed."""
-    return bool(float(peak_resolution) > SHARPENED_LIMIT)
+    SHARPENED_LIMIT): its results from then on are under-resolved even where it completed.
+    Elementwise on an array of peaks (sweep members)."""
+    return np.asarray(peak_resolution) > SHARPENED_LIMIT
 
 
 def sharpened_warning(peak_resolution, peak_time) -> str:
     """'' or the warning of a run whose shape sharpened (``sharpened``)."""
-    if not sharpened(peak_resolution):
+    if not bool(sharpened(peak_resolution)):
         return ""
     return (f"the shape sharpened to a curvature radius of {1.0 / float(peak_resolution):.2g} node spacings at t = "
             f"{float(peak_time):.6g} (curvature x spacing above integrate.SHARPENED_LIMIT = {SHARPENED_LIMIT}): "

@@ -557,7 +557,7 @@ def needs_refinement(ds) -> np.ndarray:
     stopped = ds["status"].values != 0
     if "peak_resolution" not in ds:
         return stopped
-    return stopped | (ds["peak_resolution"].values > integrate.SHARPENED_LIMIT)
+    return stopped | integrate.sharpened(ds["peak_resolution"].values)
 
 
 def _outcome_of(ds, i: int, level: str) -> tuple:
