@@ -14,22 +14,54 @@ step (the run before: 3.93 -> 2.11 s, 1.94x), which is why it uses them only whe
 ``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``; the gradients
 of ``jaxves.design.value_and_grad`` take ``optimise=False`` for the same).
 
+Optimised programs on a CPU with AVX-512 are compiled for its 512-bit vectors (``WIDE``; XLA
+prefers 256 bits by default): the ring kernels and the other elementwise work of a step run 8
+doubles per instruction instead of 4, and a time step at n = 24 and 32 takes ~0.85x the CPU time,
+its results equal to round-off (benchmarks/results/vector_width.md).
+
 On other back ends than the CPU the options are XLA's defaults (not measured there).
 """
 from __future__ import annotations
 
 import functools
+import os
 
 import equinox as eqx
 import jax
 import jax.numpy as jnp
 
 QUICK = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+#: the options of an optimised program on a CPU with AVX-512
+WIDE = {"xla_cpu_prefer_vector_width": 512}
+#: environment variable that sets the vector bits (256: XLA's default preference, also on AVX-512)
+VECTOR_BITS_ENV = "JAXVES_VECTOR_BITS"
+
+
+@functools.lru_cache(maxsize=1)
+def cpu_vector_bits(cpuinfo: str = "/proc/cpuinfo") -> int:
+    """Bits of the widest vectors this CPU gives XLA: $JAXVES_VECTOR_BITS if set, else 512 where
+    ``cpuinfo`` lists avx512f, else 256 (also where the file cannot be read: XLA's own preference)."""
+    if VECTOR_BITS_ENV in os.environ:
+        text = os.environ[VECTOR_BITS_ENV]
+        if text not in ("256", "512"):
+            raise ValueError(f"${VECTOR_BITS_ENV} = {text!r} must be 256 or 512")
+        return int(text)
+    try:
+        with open(cpuinfo) as fh:
+            flags = next((line.split(":", 1)[1].split() for line in fh if line.startswith("flags")), [])
+    except OSError:
+        return 256
+    return 512 if "avx512f" in flags else 256
 
 
 def options(quick: bool) -> dict | None:
-    """XLA compiler options: ``QUICK`` for a quick compile on the CPU, else None (XLA's defaults)."""
-    return QUICK if quick and jax.default_backend() == "cpu" else None
+    """XLA compiler options: on the CPU ``QUICK`` for a quick compile, else ``WIDE`` where the CPU has
+    512-bit vectors; otherwise None (XLA's defaults)."""
+    if jax.default_backend() != "cpu":
+        return None
+    if quick:
+        return QUICK
+    return WIDE if cpu_vector_bits() >= 512 else None
 
 
 def jit(fn=None, *, quick: bool = False, **jit_kwargs):

@@ -134,9 +134,8 @@ def _u_closed(g, needed, cf):
     k, e = kr + kl * log, er + el * log
     jmin = min(-p for p in needed)
     jmax = max(2 * n - p for p, n in needed.items())
-    # values and log coefficients obey the same linear recurrence (its
-    # coefficients are analytic in m1): run both at once, stacked on axis 0
-    lt = _l_table(jnp.stack([k, kl]), jnp.stack([e, el]), m1c, jmin, jmax)
+    # values and log coefficients obey the same linear recurrence (its coefficients are analytic in m1)
+    lt_value, lt_log = _l_table(k, e, m1c, jmin, jmax), _l_table(kl, el, m1c, jmin, jmax)
     two_over_m = 2.0 / mc
     qis = 1.0 / jnp.sqrt(Q)
     mpow = [1.0, -m1c, m1c * m1c, -m1c * m1c * m1c]  # (-m1)^j
@@ -144,12 +143,11 @@ def _u_closed(g, needed, cf):
     for p, nmax in needed.items():
         fac = 4.0 * qis**p
         for n in range(nmax + 1):
-            acc = 0.0
+            acc = [0.0, 0.0]
             for kk in range(n + 1):
                 c = math.comb(n, kk) * mpow[n - kk] if n > kk else 1.0
-                acc = acc + c * lt[2 * kk - p]
-            acc = fac * acc
-            out[(n, p)] = (acc[0], acc[1])
+                acc = [acc[0] + c * lt_value[2 * kk - p], acc[1] + c * lt_log[2 * kk - p]]
+            out[(n, p)] = (fac * acc[0], fac * acc[1])
             fac = fac * two_over_m
     return out
 
@@ -218,7 +216,8 @@ def _laplace_double(g, n_r, n_z, U):
     return s * v, s * lc
 
 
-def _stokes_single(g, U):
+def _stokes_single_parts(g, U):
+    """The ring Stokeslet's components as ((rr, rz), (zr, zz)) (value, logc) pairs."""
     d, dz, r, r0 = g["d"], g["dz"], g["r"], g["r0"]
     ar = [d, -r]  # xh . e_r(0)  = (r - r0) - r u
     br = [d, r0]  # xh . e_r(phi) = (r - r0) + r0 u
@@ -228,14 +227,17 @@ def _stokes_single(g, U):
     b_r = _pint(br, 3, U)
     u01 = U[(0, 1)]
     u03 = U[(0, 3)]
-    parts = []
-    for i in range(2):  # 0: value, 1: logc
-        rr = c_rr[i] + a_rr[i]
-        rz = dz * a_r[i]
-        zr = dz * b_r[i]
-        zz = u01[i] + dz * dz * u03[i]
-        parts.append(_stack22(rr, rz, zr, zz))
-    return parts[0], parts[1]
+
+    def pair(fn):
+        return tuple(fn(i) for i in range(2))  # 0: value, 1: logc
+
+    return ((pair(lambda i: c_rr[i] + a_rr[i]), pair(lambda i: dz * a_r[i])),
+            (pair(lambda i: dz * b_r[i]), pair(lambda i: u01[i] + dz * dz * u03[i])))
+
+
+def _stacked(parts):
+    """(value, logc) with trailing dims (2, 2) from ``_stokes_single_parts``' nested pairs."""
+    return tuple(_stack22(*(parts[a][b][i] for a in range(2) for b in range(2))) for i in range(2))
 
 
 def laplace_single(r, z, r0, z0):
@@ -261,18 +263,20 @@ def stokes_single(r, z, r0, z0):
     (a: target component, b: source component).
     """
     g = _geometry(r, z, r0, z0)
-    return _stokes_single(g, _u_integrals(g, {1: 1, 3: 2}))
+    return _stacked(_stokes_single_parts(g, _u_integrals(g, {1: 1, 3: 2})))
 
 
 def single_layer_set(r, z, n_r, n_z, r0, z0):
     """laplace_single, laplace_double and stokes_single sharing one evaluation of U(n, p).
 
-    Returns three (value, logc) pairs (the time stepper needs all three at the same pairs).
+    Returns three (value, logc) pairs (the time stepper needs all three at the same pairs), the
+    Stokeslet's as nested component pairs ((rr, rz), (zr, zz)) of (value, logc): separate arrays
+    rather than a trailing (2, 2), so that XLA computes them in one pass over the pairs.
     """
     g = _geometry(r, z, r0, z0)
     U = _u_integrals(g, {1: 1, 3: 2})
     return (_laplace_single(g, U), _laplace_double(g, jnp.asarray(n_r), jnp.asarray(n_z), U),
-            _stokes_single(g, U))
+            _stokes_single_parts(g, U))
 
 
 def stokes_double(r, z, n_r, n_z, r0, z0):

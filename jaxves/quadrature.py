@@ -173,12 +173,22 @@ def _scalar_operator(q: Rule, weights):
 
 
 def _vector_operator(q: Rule, weights):
-    """Assemble a (2(n+1), 2(n+1)) block matrix [[rr, rz], [zr, zz]] from W[i, q, a, b]
+    """Assemble a (2(n+1), 2(n+1)) block matrix [[rr, rz], [zr, zz]] from weights[a][b] = W_ab[i, q]
     (mirrored block by block, sign -1 for rz and zr, if W has the upper rows only)."""
     interp = (q.to_odd, q.to_even)
-    rows = [jnp.concatenate([_mirror_rows(weights[:, :, a, b] @ interp[b], 1.0 if a == b else -1.0)
+    rows = [jnp.concatenate([_mirror_rows(weights[a][b] @ interp[b], 1.0 if a == b else -1.0)
                              for b in range(2)], axis=1) for a in range(2)]
     return jnp.concatenate(rows, axis=0)
+
+
+def _components(value, logc):
+    """A kernel with trailing dims (2, 2) as nested component pairs [a][b] = (value_ab, logc_ab)."""
+    return [[(value[..., a, b], logc[..., a, b]) for b in range(2)] for a in range(2)]
+
+
+def _vector_weights(q: Rule, src: Sources, parts):
+    """``_weights`` of each component of nested (value, logc) pairs [a][b]."""
+    return [[_weights(q, src, *parts[a][b]) for b in range(2)] for a in range(2)]
 
 
 def laplace_single(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
@@ -200,7 +210,7 @@ def stokes_single(q: Rule, shape: Shape, src: Sources | None = None, mirror: boo
     """int G . f dA with the Oseen tensor G_ij = d_ij/rho + x_i x_j/rho^3 on (f_r, f_z) -> (u_r, u_z)."""
     src = sources(q, shape) if src is None else src
     value, logc = kernels.stokes_single(src.r[None, :], src.z[None, :], *_targets(shape, mirror))
-    return _vector_operator(q, _weights(q, src, value, logc))
+    return _vector_operator(q, _vector_weights(q, src, _components(value, logc)))
 
 
 def stokes_double(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
@@ -208,7 +218,7 @@ def stokes_double(q: Rule, shape: Shape, src: Sources | None = None, mirror: boo
     src = sources(q, shape) if src is None else src
     value, logc = kernels.stokes_double(
         src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], *_targets(shape, mirror))
-    return _vector_operator(q, _weights(q, src, value, logc))
+    return _vector_operator(q, _vector_weights(q, src, _components(value, logc)))
 
 
 class LayerOperators(eqx.Module):
@@ -223,9 +233,9 @@ def layer_operators(q: Rule, shape: Shape, src: Sources | None = None, mirror: b
     """The three operators a time step needs, from one kernel evaluation per point pair
     (mirror: the shape is symmetric about z = 0; half the pairs, see the module docstring)."""
     src = sources(q, shape) if src is None else src
-    (ls, ls_log), (ld, ld_log), (st, st_log) = kernels.single_layer_set(
+    (ls, ls_log), (ld, ld_log), stokes = kernels.single_layer_set(
         src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], *_targets(shape, mirror))
     return LayerOperators(
         laplace_single=_scalar_operator(q, _weights(q, src, ls, ls_log)),
         laplace_double=_scalar_operator(q, _weights(q, src, ld, ld_log)),
-        stokes_single=_vector_operator(q, _weights(q, src, st, st_log)))
+        stokes_single=_vector_operator(q, _vector_weights(q, src, stokes)))

@@ -26,8 +26,9 @@ def test_quick_programs_reproduce_the_optimised_run(start16):
 
 
 def test_quick_options_only_on_the_cpu_and_optimise_checked():
-    assert compilation.options(False) is None
-    assert compilation.options(True) in (compilation.QUICK, None)  # None on an accelerator (XLA's defaults)
+    wide = compilation.WIDE if compilation.cpu_vector_bits() >= 512 else None
+    assert compilation.options(False) in (wide, None)  # None on an accelerator (XLA's defaults)
+    assert compilation.options(True) in (compilation.QUICK, None)
     with pytest.raises(ValueError, match="optimise = 1 must be true or false"):
         jaxves.Numerics(optimise=1)
 
@@ -48,3 +49,45 @@ def test_quick_programs_inside_jit_grad_and_vmap():
     h = 1e-4
     assert float(jax.grad(equator)(0.9)) == pytest.approx((float(equator(0.9 + h)) - float(equator(0.9 - h))) / (2 * h),
                                                           abs=1e-6)
+
+
+def test_vector_bits_from_the_cpu_flags_and_the_environment(tmp_path, monkeypatch):
+    """512 bits exactly where the CPU lists avx512f; $JAXVES_VECTOR_BITS overrides it, and a bad value
+    names the variable and its valid values."""
+    bits = compilation.cpu_vector_bits.__wrapped__
+    monkeypatch.delenv(compilation.VECTOR_BITS_ENV, raising=False)
+    for flags, expected in (("fpu sse2 avx2 fma", 256), ("fpu avx2 avx512f avx512dq", 512)):
+        info = tmp_path / "cpuinfo"
+        info.write_text(f"processor\t: 0\nflags\t\t: {flags}\n")
+        assert bits(str(info)) == expected
+    assert bits(str(tmp_path / "missing")) == 256
+    monkeypatch.setenv(compilation.VECTOR_BITS_ENV, "256")
+    assert bits(str(info)) == 256
+    monkeypatch.setenv(compilation.VECTOR_BITS_ENV, "128")
+    with pytest.raises(ValueError, match="JAXVES_VECTOR_BITS = '128' must be 256 or 512"):
+        bits(str(info))
+
+
+def test_wide_vectors_reproduce_the_default_width(start16):
+    """compilation.WIDE (512-bit vectors: the optimised programs' options on an AVX-512 CPU) gives the
+    steps of XLA's default width to round-off: 40 steps with the field on from the stress-free shape at
+    n = 16, the same program compiled both ways (vectorised sums add in another order; ~3e-14 measured
+    after 400 steps, benchmarks/results/vector_width.md)."""
+    import jax
+    import jax.numpy as jnp
+
+    from jaxves import integrate
+
+    physics = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), jaxves.Physics(nu=0.9, beta=2.0, sigma_r=0.1))
+    stepper = integrate.make_step(physics, jaxves.Numerics(n=16, dt=0.05))
+
+    def run(state):
+        return jax.lax.scan(lambda s, _: (stepper(s, jnp.asarray(0.05), jnp.asarray(1.0))[0], None), state, None,
+                            length=40)[0]
+
+    state = integrate.initial_state(start16)
+    default, wide = (jax.jit(run, compiler_options=options)(state) for options in (None, compilation.WIDE))
+    assert int(default.status) == int(wide.status) == 0
+    assert float(jnp.max(jnp.abs(default.r - state.r))) > 1e-3  # the shape has moved
+    for name in ("r", "z", "phi", "zeta"):
+        np.testing.assert_allclose(getattr(wide, name), getattr(default, name), rtol=0, atol=1e-12)
