@@ -16,8 +16,9 @@ of ``jaxves.design.value_and_grad`` take ``optimise=False`` for the same).
 
 Optimised programs on a CPU with AVX-512 are compiled for its 512-bit vectors (``WIDE``; XLA
 prefers 256 bits by default): the ring kernels and the other elementwise work of a step run 8
-doubles per instruction instead of 4, and a time step at n = 24 and 32 takes ~0.85x the CPU time,
-its results equal to round-off (benchmarks/results/vector_width.md).
+doubles per instruction instead of 4: a time step at n = 16-32 takes 0.83-0.89x the CPU time
+(0.93x at n = 48), the kernels 0.79x, at the same compile time and with results equal to
+round-off (benchmarks/results/vector_width.md). ``$JAXVES_VECTOR_BITS = 256`` keeps XLA's default.
 
 On other back ends than the CPU the options are XLA's defaults (not measured there).
 """

@@ -40,12 +40,15 @@ Lagrange multiplier. The initial guess is the tangent angle of the spheroid of
 the requested branch whose reduced volume is nu (projected onto the M modes,
 multiplier by least squares). Below nu = 0.75 the spheroid is a poor guess
 (the oblate minimisers become discocytes), so the solution is continued in nu
-from 0.75 in 12 equal steps (secant predictor, 3 Newton corrections each; for
-nu >= 0.75 the same fixed-length loop simply iterates Newton at nu). The final
+from 0.75 in 12 equal steps (secant predictor, 3 Newton corrections each); a
+traced nu (jit, vmap, grad) takes the same fixed-length loop, which for
+nu >= 0.75 simply iterates Newton at nu. A concrete nu >= 0.75 skips it: a smaller
+program (0.3 s less compile), whose Newton solve converges from the spheroid in
+3-6 steps to the same minimiser (tests/test_shapes.py). The final
 solve is ``optimistix.root_find`` with ``optimistix.Newton`` to the tolerance,
 differentiated implicitly (``optimistix.ImplicitAdjoint``), so the shape and
 the energy are differentiable with respect to nu (``jax.grad``, ``jax.jit``).
-The compiled solver is cached per (M, quadrature size, branch, tolerance).
+The compiled solver is cached per (M, quadrature size, branch, tolerance, continuation).
 Diagnostics (KKT residual, convergence flag, the smallest eigenvalue of the
 Hessian of the Lagrangian on the constraint's tangent space, sign of c_1) are
 checked after the solve: RuntimeError if Newton failed, or found a stationary
@@ -279,8 +282,9 @@ def _reduced_hessian_min_eig(kkt_jacobian):
 
 
 @functools.lru_cache(maxsize=None)
-def _solver(m: int, q: int, branch: str, tol: float):
-    """Jitted solve nu -> StressFreeSolution for static sizes (cached)."""
+def _solver(m: int, q: int, branch: str, tol: float, continued: bool = True):
+    """Jitted solve nu -> StressFreeSolution for static sizes (cached); without ``continued``, for
+    nu >= _CONTINUATION_START only (Newton from the spheroid guess, no continuation)."""
     model = _Model(m, q)
     newton = optx.Newton(rtol=tol, atol=tol)
 
@@ -311,9 +315,12 @@ def _solver(m: int, q: int, branch: str, tol: float):
             y_new, jac, _ = jax.lax.fori_loop(0, _CORRECTIONS, newton_step, (pred, jac, nu_next))
             return (y_new, y, nu_next, nu_prev, jac), None
 
-        fracs = jnp.arange(0, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
-        init = (y0, y0, nu_start, nu_start, jnp.zeros((m + 1, m + 1)))
-        (y_cont, _, _, _, jac_last), _ = jax.lax.scan(continuation, init, fracs)
+        if continued:
+            fracs = jnp.arange(0, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
+            init = (y0, y0, nu_start, nu_start, jnp.zeros((m + 1, m + 1)))
+            (y_cont, _, _, _, jac_last), _ = jax.lax.scan(continuation, init, fracs)
+        else:
+            y_cont, jac_last = y0, None
         y_cont = jax.lax.stop_gradient(y_cont)
         # final solve through optimistix: Newton to tolerance, implicit differentiation w.r.t. nu
         final = optx.root_find(model.kkt, newton, y_cont, args=nu, max_steps=_MAX_NEWTON_STEPS, throw=False,
@@ -322,6 +329,8 @@ def _solver(m: int, q: int, branch: str, tol: float):
         c, lam = y[:-1], y[-1]
         y_ng = jax.lax.stop_gradient(y)
         residual = jnp.max(jnp.abs(model.kkt(y_ng, jax.lax.stop_gradient(nu))))
+        if jac_last is None:
+            jac_last = jax.jacfwd(model.kkt)(y_ng, nu_c)
         return StressFreeSolution(
             coefficients=c,
             multiplier=lam,
@@ -330,7 +339,7 @@ def _solver(m: int, q: int, branch: str, tol: float):
             residual=residual,
             converged=final.result == optx.RESULTS.successful,
             num_steps=final.stats["num_steps"],
-            # KKT Jacobian of the last continuation correction (within ~1e-8 of the solution)
+            # KKT Jacobian of the last continuation correction (within ~1e-8 of the solution), or at it
             min_curvature=_reduced_hessian_min_eig(jax.lax.stop_gradient(jac_last)),
             lead_coefficient=y_ng[0],
         )
@@ -418,7 +427,8 @@ def solve_stress_free(nu, branch: str = "prolate", n: int = 64, modes: int | Non
     """
     _check_inputs(nu, branch, n, modes, tol)
     m, q = _sizes(n, modes)
-    sol = _solver(m, q, branch, float(tol))(nu)
+    continued = not (is_concrete(nu) and float(nu) >= _CONTINUATION_START)
+    sol = _solver(m, q, branch, float(tol), continued)(nu)
     if check:
         diagnostics = _concrete_diagnostics(sol)
         if diagnostics is not None:

@@ -194,6 +194,20 @@ def test_gradient_wrt_nu_under_jit():
     assert derivs[0] < 0  # deflating costs bending energy
 
 
+@pytest.mark.parametrize("branch", ["prolate", "oblate"])
+def test_spheroid_start_and_continuation_find_the_same_minimiser(branch):
+    """A concrete nu >= 0.75 is solved by Newton from the spheroid (no continuation loop), a traced
+    one through the continuation: the same coefficients, multiplier and curvature diagnostic to
+    round-off of the Newton solve (tol 1e-13), at both ends of that range."""
+    m, q = shapes._sizes(32, None)
+    for nu in (0.76, 0.999):
+        direct, continued = (shapes._solver(m, q, branch, 1e-13, flag)(nu) for flag in (False, True))
+        assert bool(direct.converged) and int(direct.num_steps) <= 8
+        np.testing.assert_allclose(direct.coefficients, continued.coefficients, rtol=0, atol=1e-12)
+        assert float(direct.multiplier) == pytest.approx(float(continued.multiplier), rel=1e-11)
+        assert float(direct.min_curvature) == pytest.approx(float(continued.min_curvature), rel=1e-8)
+
+
 def test_multiplier_is_energy_derivative_oblate():
     """dE*/dnu = lambda on the oblate branch too (central differences; jax.grad is the multiplier, above)."""
     h = 1e-5
