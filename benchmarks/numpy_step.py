@@ -1,21 +1,24 @@
-"""The dominant operator work of one time step in plain numpy/scipy against jaxves's jitted JAX.
+"""One time step in plain numpy/scipy against jaxves's jitted JAX step, and its dominant operator work.
 
-The numpy side covers (i) the ring kernels (Laplace single and double layer,
-Stokes single layer) at every (target node, quadrature point) pair, from the
-classical closed forms in complete elliptic integrals (scipy.special), (ii)
-their assembly into the three dense operators on node values exactly as
-jaxves.quadrature.layer_operators does (same quadrature rule, log
-correction, full targets, no mirror symmetry), and (iii) the two dense
-solves of a step (the electric system coupled with the charging equation
-and the tension-constrained Stokes system, both of size 3(n+1)), on random
-well-conditioned matrices of those sizes. That is not a full numpy solver:
-geometry, tractions, the bending Jacobian, relabelling and diagnostics are
-left out; the jaxves full step is timed for reference.
+1. Operators: the ring kernels (Laplace single and double layer, Stokes single layer) at every
+   (node, quadrature point) pair from the classical closed forms in complete elliptic integrals
+   (scipy.special), assembled into the three dense matrices on node values as
+   jaxves.quadrature.layer_operators assembles them (same quadrature rule and log correction, all
+   targets), checked against it; and two dense LU solves of a step's size 3(n+1), on random matrices.
+2. The whole step (``NumpyStep``): jaxves.integrate.Stepper's step on its general path (no mirror
+   symmetry) for lam = 1, no poration, the resolved field model and SBDF2, in numpy/scipy: geometry
+   by spectral differentiation matrices, the operators of 1., the implicit charging solve, the
+   Maxwell tractions, the bending force with its exact Jacobian (the chain rule by hand, in forward
+   mode: ``Dual``), the tension and divergence matrices, the block Stokes solve, the relabelling test
+   and the status checks. Its new state from the state after PREP_STEPS jaxves steps of the dc-beta2
+   preset (stress-free nu = 0.9 prolate start, dt = 0.025, field on) must match jaxves's step to
+   STEP_TOL; it is then timed against jaxves's step on the general and on the mirror path, and stage
+   by stage.
 
-The numpy matrices are checked against jaxves.quadrature.layer_operators
-(float64) before timing. Single-threaded: OPENBLAS_NUM_THREADS=1, XLA's
-CPU kernels on one thread, and the process pinned to one core (--no-pin: not
-pinned). Times are medians of repeated calls, process CPU time and wall time.
+The JAX programs are compiled as jaxves compiles its step (jaxves.compilation.options(False): 512-bit
+vectors on a CPU with AVX-512). Single-threaded: OPENBLAS_NUM_THREADS=1, XLA's CPU kernels on one
+thread, the process pinned to one core (--no-pin: not pinned). Times are medians over interleaved
+rounds, process CPU time and wall time.
 
     python benchmarks/numpy_step.py              # n = 16, 32, 64 -> benchmarks/results/numpy_step.md/.json
 """
@@ -40,10 +43,12 @@ runtime.limit_xla_threads()  # single-threaded XLA CPU kernels (before any compu
 jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
+import dataclasses  # noqa: E402
 import datetime  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
 import time  # noqa: E402
+from typing import NamedTuple  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
@@ -51,11 +56,23 @@ import scipy.linalg  # noqa: E402
 import scipy.special as sp  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import integrate, quadrature  # noqa: E402
-from jaxves.geometry import with_resolution  # noqa: E402
+from jaxves import compilation, integrate, presets, quadrature  # noqa: E402
+from jaxves.geometry import Shape, equal_arclength_angles  # noqa: E402
+from jaxves.integrate import (RESOLUTION_LIMIT, STATUS_AREA, STATUS_CROSSING, STATUS_NAN, STATUS_OK,  # noqa: E402
+                              STATUS_RESOLUTION, STATUS_VOLUME)
 
 HERE = os.path.dirname(os.path.abspath(__file__))
-TOL = 1e-11  # max |numpy - jaxves| / max |jaxves| allowed per operator
+TOL = 1e-11  # max |numpy - jaxves| / max |jaxves| allowed per operator, on the same source geometry
+# the same where each side interpolates its own source geometry: one ulp of a source's z next to a pole target
+# (z - z0 ~ 1e-7 there) changes that kernel value by ~3e-9 relatively (see the report)
+OWN_SOURCES_TOL = 1e-9
+OPERATORS = ("laplace_single", "laplace_double", "stokes_single")  # the order of numpy_operators' matrices
+STEP_TOL = 1e-9  # max |numpy - jaxves| / max |jaxves| allowed for r, z, phi_m and the tension after the step
+RELABEL_TOL = 1e-12  # the same for the relabelled fields (the relabelling alone, forced)
+PRESET = "dc-beta2"
+DT, LEVEL = 0.025, 1.0
+PREP_STEPS = 4  # jaxves steps before the compared one: SBDF1, then SBDF2 at omega = 1 on a charging membrane
+STEP_FIELDS = ("r", "z", "phi", "zeta")
 M_SERIES = 0.05  # power series in m below this (the closed forms divide by m and m^2)
 SERIES_TERMS = 16  # term k ~ m^k sqrt(k): 0.05^16 is far below round-off
 M1_CARLSON = 0.05  # El from Carlson's R_D below this m1 (the difference K - E loses digits ~ 1/m1)
@@ -184,6 +201,332 @@ def numpy_operators(q, r_nodes, z_nodes, src=None):
     return S, D, G
 
 
+
+def quadrature_arrays(rule):
+    """The arrays of a jaxves.quadrature.Rule as numpy arrays (the quadrature of both sides)."""
+    return {name: np.asarray(getattr(rule, name)) for name in
+            ("weight", "to_even", "to_odd", "d_even", "d_odd", "log_correction")}
+
+
+def lu_solve(a, b):
+    """a^-1 b by LAPACK's LU (scipy, no finiteness checks)."""
+    return scipy.linalg.lu_solve(scipy.linalg.lu_factor(a, check_finite=False), b, check_finite=False)
+
+
+class Grid:
+    """Spectral calculus on the n + 1 nodes alpha_j = pi j / n: node values are samples of a trigonometric
+    series whose 2 pi-periodic extension is odd for r and even for z and the scalar fields."""
+
+    def __init__(self, n):
+        self.n, self.k = n, np.arange(n + 1)
+        self.alpha = np.pi * self.k / n
+        self.pole = np.isin(self.k, (0, n))
+        eye, series = np.eye(n + 1), np.where(self.pole, 0.5 / n, 1.0 / n)
+        # coefficients[odd] @ f: the c_k of f(alpha) = Re sum_k c_k exp(i k alpha) (rfft of the 2n-point extension)
+        self.coefficients = {odd: (np.fft.rfft(np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1),
+                                               axis=1) * series).T for odd in (False, True)}
+        self.d1 = {odd: self.matrix(self.alpha, odd, 1) for odd in (False, True)}
+        self.d2 = {odd: self.matrix(self.alpha, odd, 2) for odd in (False, True)}
+        # int_0^pi f d alpha of an odd f (the integrands r s', r^2 z' of area and volume) from its sine modes
+        modes = ((-1.0) ** self.k[1:] - 1.0) / (1j * self.k[1:])
+        self.odd_weights = np.real(modes @ self.coefficients[True][1:])
+        self.odd_weights[self.pole] = 0.0
+
+    def matrix(self, alpha, odd, order=0):
+        """M with M @ f = d^order f / d alpha^order of the interpolant of node values f, at the angles alpha."""
+        return np.real((np.exp(1j * self.k * alpha[:, None]) * (1j * self.k) ** order) @ self.coefficients[odd])
+
+
+class Dual:
+    """Node values (n+1,) with their derivatives (n+1, m) along m directions: the chain rule by hand, in
+    forward mode (exact to round-off). Arithmetic with arrays and Duals, and matrix @ Dual."""
+
+    __array_ufunc__ = None  # ndarray (op) Dual: numpy defers to the Dual's reflected operator
+
+    def __init__(self, value, tangent):
+        self.value, self.tangent = value, tangent
+
+    def __add__(self, other):
+        if isinstance(other, Dual):
+            return Dual(self.value + other.value, self.tangent + other.tangent)
+        return Dual(self.value + other, self.tangent)
+
+    __radd__ = __add__
+
+    def __neg__(self):
+        return Dual(-self.value, -self.tangent)
+
+    def __sub__(self, other):
+        return self + (-other)
+
+    def __rsub__(self, other):
+        return -self + other
+
+    def __mul__(self, other):
+        if isinstance(other, Dual):
+            return Dual(self.value * other.value,
+                        self.tangent * other.value[:, None] + self.value[:, None] * other.tangent)
+        other = np.asarray(other)
+        return Dual(self.value * other, self.tangent * other[..., None])
+
+    __rmul__ = __mul__
+
+    def __truediv__(self, other):
+        if isinstance(other, Dual):
+            ratio = self.value / other.value
+            return Dual(ratio, (self.tangent - ratio[:, None] * other.tangent) / other.value[:, None])
+        other = np.asarray(other)
+        return Dual(self.value / other, self.tangent / other[..., None])
+
+    def __rtruediv__(self, other):
+        ratio = other / self.value
+        return Dual(ratio, -(ratio / self.value)[:, None] * self.tangent)
+
+    def __pow__(self, p):
+        return Dual(self.value**p, (p * self.value ** (p - 1))[:, None] * self.tangent)
+
+    def __rmatmul__(self, matrix):
+        return Dual(matrix @ self.value, matrix @ self.tangent)
+
+
+def select(mask, a, b):
+    """np.where(mask, a, b) over the nodes, for arrays, numbers and Duals."""
+    duals = [x for x in (a, b) if isinstance(x, Dual)]
+    if not duals:
+        return np.where(mask, a, b)
+    zero = np.zeros_like(duals[0].tangent)
+    a, b = (x if isinstance(x, Dual) else Dual(np.broadcast_to(x, mask.shape), zero) for x in (a, b))
+    return Dual(np.where(mask, a.value, b.value), np.where(mask[:, None], a.tangent, b.tangent))
+
+
+class Geo(NamedTuple):
+    """Differential geometry at the nodes (as jaxves.geometry.Geometry)."""
+
+    r: np.ndarray
+    speed: np.ndarray
+    t_r: np.ndarray
+    t_z: np.ndarray
+    n_r: np.ndarray
+    n_z: np.ndarray
+    k1: np.ndarray
+    k2: np.ndarray
+    H: np.ndarray
+    K: np.ndarray
+
+
+def geometry(grid, r, z):
+    """Unit tangent (dr, dz)/s', outward normal (-dz, dr)/s', meridional curvature k1, azimuthal k2 = sin psi / r
+    (its limit -z''/(s' r') on the axis), H = (k1 + k2)/2, K = k1 k2, of node arrays or Duals."""
+    dr, dz = grid.d1[True] @ r, grid.d1[False] @ z
+    d2r, d2z = grid.d2[True] @ r, grid.d2[False] @ z
+    speed = (dr**2 + dz**2) ** 0.5
+    k1 = (dz * d2r - dr * d2z) / speed**3
+    k2 = select(grid.pole, -d2z / (speed * select(grid.pole, dr, 1.0)), -dz / (speed * select(grid.pole, 1.0, r)))
+    return Geo(r=r, speed=speed, t_r=dr / speed, t_z=dz / speed, n_r=-dz / speed, n_z=dr / speed,
+               k1=k1, k2=k2, H=0.5 * (k1 + k2), K=k1 * k2)
+
+
+def resolution(grid, geo):
+    """max over the nodes of max(|k1|, |k2|) ds, ds = s' pi / n (jaxves.integrate.resolution)."""
+    return float(np.max(np.maximum(np.abs(geo.k1), np.abs(geo.k2)) * geo.speed * np.pi / grid.n))
+
+
+def surface_laplacian(grid, f, geo):
+    """Lap_s f = f_ss + (r_s / r) f_s, 2 f_ss on the axis, of an axisymmetric scalar (array or Dual)."""
+    f_s = (grid.d1[False] @ f) / geo.speed
+    f_ss = (grid.d1[True] @ f_s) / geo.speed
+    return select(grid.pole, 2.0 * f_ss, f_ss + geo.t_r * f_s / select(grid.pole, 1.0, geo.r))
+
+
+def membrane_forces(grid, r, z, chi, zeta):
+    """Bending force chi [2 Lap_s H + 4 H (H^2 - K)] n and tension force grad_s zeta - 2 H zeta n at a given
+    tension, each as (f_r, f_z) (jaxves.membrane.bending_force, tension_force), of node arrays or Duals."""
+    geo = geometry(grid, r, z)
+    bend = chi * (2.0 * surface_laplacian(grid, geo.H, geo) + 4.0 * geo.H * (geo.H**2 - geo.K))
+    pull = -2.0 * geo.H * zeta
+    zeta_s = (grid.d1[False] @ zeta) / geo.speed
+    return (bend * geo.n_r, bend * geo.n_z), (pull * geo.n_r + zeta_s * geo.t_r, pull * geo.n_z + zeta_s * geo.t_z)
+
+
+def membrane_force_jacobian(grid, x, chi, zeta):
+    """(bending force [f_r; f_z] at x = [r; z], d/dx of bending plus tension force at tension zeta), the Jacobian
+    exact by the chain rule along the 2(n+1) coordinate directions (jaxves: forward-mode AD)."""
+    n1 = x.size // 2
+    eye = np.eye(2 * n1)
+    (bend_r, bend_z), (pull_r, pull_z) = membrane_forces(grid, Dual(x[:n1], eye[:n1]), Dual(x[n1:], eye[n1:]), chi, zeta)
+    return (np.concatenate([bend_r.value, bend_z.value]),
+            np.concatenate([(bend_r + pull_r).tangent, (bend_z + pull_z).tangent]))
+
+
+def tension_matrix(grid, geo):
+    """T (2(n+1), n+1) with [f_r; f_z] = T zeta: the tension force grad_s zeta - 2 H zeta n."""
+    d_s = grid.d1[False] / geo.speed[:, None]
+    return np.concatenate([np.diag(-2.0 * geo.H * geo.n_r) + geo.t_r[:, None] * d_s,
+                           np.diag(-2.0 * geo.H * geo.n_z) + geo.t_z[:, None] * d_s])
+
+
+def divergence_matrix(grid, geo):
+    """Div (n+1, 2(n+1)) of div_s u = t . du/ds + u_r / r (2 du_r/ds on the axis)."""
+    along_r = (geo.t_r / geo.speed)[:, None] * grid.d1[True]
+    hoop = np.diag(np.where(grid.pole, 0.0, 1.0 / np.where(grid.pole, 1.0, geo.r)))
+    hoop[grid.pole] = along_r[grid.pole]
+    return np.concatenate([along_r + hoop, (geo.t_z / geo.speed)[:, None] * grid.d1[False]], axis=1)
+
+
+def uneven_spacing(grid, r, z):
+    """max / min of the node spacing s' - 1."""
+    speed = np.sqrt((grid.d1[True] @ r) ** 2 + (grid.d1[False] @ z) ** 2)
+    return float(np.max(speed) / np.min(speed) - 1.0)
+
+
+def equal_arclength_angles_np(grid, r, z, newton_steps=8):
+    """The angles at which the arclength of the curve is j L / n: Newton on s(alpha), as
+    jaxves.geometry.equal_arclength_angles."""
+    speed = np.sqrt((grid.d1[True] @ r) ** 2 + (grid.d1[False] @ z) ** 2)
+    c, k = grid.coefficients[False] @ speed, grid.k[1:]
+
+    def arclength(a):
+        return np.real(c[0]) * a + np.real(((np.exp(1j * k * a[:, None]) - 1.0) / (1j * k)) @ c[1:])
+
+    target = arclength(np.array([np.pi])) * grid.alpha / np.pi
+    angles = grid.alpha
+    for _ in range(newton_steps):
+        angles = np.clip(angles - (arclength(angles) - target) / (grid.matrix(angles, False) @ speed), 0.0, np.pi)
+    angles[[0, -1]] = 0.0, np.pi
+    return angles
+
+
+def relabelled(grid, rows, angles):
+    """Rows (r, z, then scalar fields) as their interpolants at ``angles``: r odd (zero on the axis), the rest
+    even (jaxves.integrate.relabel_fields)."""
+    out = rows @ grid.matrix(angles, False).T
+    out[0] = grid.matrix(angles, True) @ rows[0]
+    out[0, [0, -1]] = 0.0
+    return out
+
+
+class NumpyStep:
+    """jaxves.integrate.Stepper's step (module docstring of jaxves.integrate) in numpy/scipy, on its general path
+    for lam = 1, no poration, the resolved field model and SBDF2, no filter. ``step(state, dt, level, lap)``:
+    the new state; states are dicts of numpy values keyed as jaxves.integrate.State's fields; ``lap(stage)``
+    is called at the end of every stage (``STAGES``)."""
+
+    STAGES = ("geometry", "kernels", "electric solve", "tractions", "bending Jacobian", "Stokes solve",
+              "relabel test, status")
+
+    def __init__(self, physics, numerics, rule):
+        if not (physics.is_unit_viscosity_ratio() and physics.poration is None and numerics.symmetry == "none"
+                and numerics.field_model != "averaged" and numerics.scheme == "sbdf2"
+                and numerics.reparametrize and numerics.filter_strength == 0):
+            raise ValueError("NumpyStep: lam = 1, no poration, symmetry 'none', resolved field, SBDF2, relabelling "
+                             "on and no filter only")
+        self.chi, self.beta, self.sigma_r, self.eps_r, self.conductance = (
+            float(getattr(physics, name)) for name in ("chi", "beta", "sigma_r", "eps_r", "conductance"))
+        self.numerics, self.q, self.grid = numerics, quadrature_arrays(rule), Grid(numerics.n)
+
+    def __call__(self, state, dt, level, lap=lambda stage: None):
+        grid, n1 = self.grid, self.grid.n + 1
+        dt_prev = float(state["dt_prev"])
+        omega = dt / dt_prev if dt_prev > 0 else 0.0  # dt_prev = inf at the first step: SBDF1
+        gamma, c_now, c_prev = (1.0 + 2.0 * omega) / (1.0 + omega), 1.0 + omega, omega**2 / (1.0 + omega)
+        x_now, x_prev = np.concatenate([state["r"], state["z"]]), np.concatenate([state["r_prev"], state["z_prev"]])
+        x_hat = c_now * x_now - c_prev * x_prev
+        x_star = (1.0 + omega) * x_now - omega * x_prev  # the frozen (extrapolated) shape
+        phi_hat = c_now * state["phi"] - c_prev * state["phi_prev"]
+        r_star, z_star = x_star[:n1], x_star[n1:]
+        geo = geometry(grid, r_star, z_star)
+        sharpness = resolution(grid, geo)
+        lap("geometry")
+        S, D, G = numpy_operators(self.q, r_star, z_star)
+        lap("kernels")
+        field_free = level == 0.0 and not np.any(phi_hat)  # discharged membrane, no field: no electric stress
+        phi, phi_in, flux = (np.zeros(n1),) * 3 if field_free else self.charge(S, D, geo, z_star, phi_hat, level,
+                                                                               gamma, dt)
+        lap("electric solve")
+        f_electric = self.maxwell_force(geo, phi, phi_in, flux)
+        lap("tractions")
+        f_bend, jac = membrane_force_jacobian(grid, x_star, self.chi, state["zeta"])
+        lap("bending Jacobian")
+        force = f_bend + jac @ (x_hat / gamma - x_star) + self.beta * f_electric
+        x_new, zeta = self.move(G, geo, jac, force, x_hat, gamma, dt)
+        lap("Stokes solve")
+        new = self.advance(state, x_new, phi, zeta, dt, sharpness)
+        lap("relabel test, status")
+        return new
+
+    def charge(self, S, D, geo, z, phi_hat, level, gamma, dt):
+        """Step 1: (phi_m, phi_i, q = d phi_e/dn) of the direct electric formulation coupled with the BDF charging
+        gamma phi_m - phi_hat = dt (E_n,out - g phi_m), E_n,out = -q: one LU solve of size 3(n+1)."""
+        n1 = z.size
+        eye, zero = np.eye(n1), np.zeros((n1, n1))
+        coupled = np.block([[0.5 * eye + D, -S / self.sigma_r, zero],
+                            [0.5 * eye - D, S, -(0.5 * eye - D)],
+                            [zero, dt * eye, (gamma + dt * self.conductance) * eye]])
+        rhs = np.concatenate([np.zeros(n1), -level * (0.5 * z + S @ geo.n_z - D @ z), phi_hat])
+        sol = lu_solve(coupled, rhs)
+        return sol[2 * n1:], sol[:n1], sol[n1:2 * n1]
+
+    def maxwell_force(self, geo, phi, phi_in, flux):
+        """Step 2: the Maxwell traction tau_n n + tau_t t as [f_r; f_z] (jaxves.electric.fields, traction)."""
+        n_out, n_in = -flux, -flux / self.sigma_r
+        t_out = -(self.grid.d1[False] @ (phi_in - phi)) / geo.speed
+        t_in = -(self.grid.d1[False] @ phi_in) / geo.speed
+        tau_n = 0.5 * ((n_out * n_out - t_out * t_out) - self.eps_r * (n_in * n_in - t_in * t_in))
+        tau_t = 0.5 * ((n_out * t_out + t_out * n_out) - self.eps_r * (n_in * t_in + t_in * n_in))
+        return np.concatenate([tau_n * geo.n_r + tau_t * geo.t_r, tau_n * geo.n_z + tau_t * geo.t_z])
+
+    def move(self, G, geo, jac, force, x_hat, gamma, dt):
+        """Step 3: [[I - (dt/gamma) M J, -M T], [Div, 0]] [u; zeta] = [M force; 0], M = G / (8 pi) the mobility
+        at lam = 1 (one LU solve of size 3(n+1)); returns (X^{n+1} = (x_hat + dt u) / gamma, zeta)."""
+        n1 = self.grid.n + 1
+        mob = G / (8.0 * np.pi)
+        system = np.block([[np.eye(2 * n1) - (dt / gamma) * mob @ jac, -mob @ tension_matrix(self.grid, geo)],
+                           [divergence_matrix(self.grid, geo), np.zeros((n1, n1))]])
+        sol = lu_solve(system, np.concatenate([mob @ force, np.zeros(n1)]))
+        return (x_hat + dt * sol[:2 * n1]) / gamma, sol[2 * n1:]
+
+    def advance(self, state, x_new, phi, zeta, dt, sharpness):
+        """Step 4 and the new state: relabelling to equal arclength where the spacing of X^{n+1} is uneven, the
+        status checks, and on a failure the state frozen at the last good step (as Stepper.__call__)."""
+        grid, n1 = self.grid, self.grid.n + 1
+        r, z = x_new[:n1].copy(), x_new[n1:]
+        r[[0, -1]] = 0.0
+        new = np.stack([r, z, phi, zeta, np.zeros(n1)])  # r, z, phi_m, tension, ln(N/N0) (no poration)
+        old = np.stack([state["r"], state["z"], state["phi"], state["log_pores"]])
+        if uneven_spacing(grid, r, z) > self.numerics.reparametrize_threshold:
+            angles = equal_arclength_angles_np(grid, r, z)
+            new, old = relabelled(grid, new, angles), relabelled(grid, old, angles)
+        status = self.status(state, new)
+        running = state["status"] == STATUS_OK and dt > 0
+        if running and status == STATUS_OK:
+            out = dict(state, r=new[0], z=new[1], phi=new[2], zeta=new[3], log_pores=new[4], r_prev=old[0],
+                       z_prev=old[1], phi_prev=old[2], log_pores_prev=old[3], dt_prev=dt, t=state["t"] + dt)
+            if sharpness > state["peak_resolution"]:
+                out.update(peak_resolution=sharpness, peak_time=state["t"] + dt)
+            return out
+        return dict(state, status=status, fail_time=state["t"] + dt) if running else dict(state)
+
+    def status(self, state, new):
+        """STATUS_* of the new rows (r, z, phi_m, ...) as Stepper._status: non-finite values, area or volume drift
+        (a spatial stop where the curvature radius is about the node spacing), nodes crossing the axis."""
+        grid, numerics = self.grid, self.numerics
+        r, z = new[0], new[1]
+        dz = grid.d1[False] @ z
+        speed = np.sqrt((grid.d1[True] @ r) ** 2 + dz**2)
+        area = 2.0 * np.pi * grid.odd_weights @ (r * speed)
+        volume = np.pi * grid.odd_weights @ (-r**2 * dz)
+        if not np.all(np.isfinite(new[:3])):
+            return STATUS_NAN
+        if abs(area / state["area0"] - 1.0) > numerics.max_area_drift:
+            status = STATUS_AREA
+        elif abs(volume / state["volume0"] - 1.0) > numerics.max_volume_drift:
+            status = STATUS_VOLUME
+        else:
+            return STATUS_CROSSING if np.any(r[1:-1] <= 0.0) else STATUS_OK
+        spatial = resolution(grid, geometry(grid, state["r"], state["z"])) > RESOLUTION_LIMIT
+        return STATUS_RESOLUTION if spatial else status
+
+
 def median_times(fns, repeats):
     """{name: {cpu, wall}}: median seconds of each fn() over ``repeats`` rounds; each round calls every fn,
     once untimed (warm caches) and once timed, so that all of them see the same load on a shared machine."""
@@ -198,92 +541,254 @@ def median_times(fns, repeats):
     return {name: dict(cpu=float(np.median(c)), wall=float(np.median(w))) for name, (c, w) in times.items()}
 
 
+class StageClock:
+    """``lap(stage)``: records the process CPU and wall seconds since the previous lap (or the clock's start)."""
+
+    def __init__(self):
+        self.laps = {}
+        self._last = (time.process_time(), time.perf_counter())
+
+    def lap(self, stage):
+        now = (time.process_time(), time.perf_counter())
+        self.laps[stage] = (now[0] - self._last[0], now[1] - self._last[1])
+        self._last = now
+
+
+def stage_times(step, args, repeats):
+    """{stage: {cpu, wall}}: median seconds of each stage of ``step(*args, lap=...)`` over ``repeats`` timed calls
+    (each after an untimed one)."""
+    laps = []
+    for _ in range(repeats):
+        step(*args)
+        clock = StageClock()
+        step(*args, lap=clock.lap)
+        laps.append(clock.laps)
+    return {stage: dict(cpu=float(np.median([lap[stage][0] for lap in laps])),
+                        wall=float(np.median([lap[stage][1] for lap in laps]))) for stage in NumpyStep.STAGES}
+
+
 def compiled(fn, *args):
-    """(jit(fn) compiled for args, compile CPU s, compile wall s)."""
+    """(fn compiled for args as jaxves compiles its step, {cpu, wall} seconds of lowering and compiling)."""
     c0, w0 = time.process_time(), time.perf_counter()
-    out = jax.jit(fn).lower(*args).compile()
-    return out, time.process_time() - c0, time.perf_counter() - w0
+    out = jax.jit(fn, compiler_options=compilation.options(False)).lower(*args).compile()
+    return out, dict(cpu=time.process_time() - c0, wall=time.perf_counter() - w0)
+
+
+def take_step(stepper, state, dt, level):
+    """One jaxves step (the stepper an argument of the program, as in jaxves's stepping programs)."""
+    return stepper(state, dt, level)
+
+
+def as_numpy(state):
+    """A jaxves.integrate.State as a dict of numpy values."""
+    return {f.name: np.asarray(getattr(state, f.name)) for f in dataclasses.fields(integrate.State)}
+
+
+def relative_differences(mine, ref, names):
+    """{name: {max_abs, max_ref, rel}} of max |mine - ref| per field."""
+    out = {}
+    for name in names:
+        a, b = np.asarray(mine[name], float), np.asarray(ref[name], float)
+        diff, scale = float(np.max(np.abs(a - b))), float(np.max(np.abs(b)))
+        out[name] = dict(max_abs=diff, max_ref=scale, rel=diff / scale if scale > 0 else diff)
+    return out
+
+
+def operator_agreement(n, q, rule, shape, ref):
+    """Agreement of ``numpy_operators`` with jaxves.quadrature.layer_operators: ``ref`` (jaxves's program, its own
+    source geometry; fails above OWN_SOURCES_TOL) and the same program given numpy's source geometry (kernels and
+    assembly alone; fails above TOL)."""
+    r_nodes, z_nodes = np.asarray(shape.r), np.asarray(shape.z)
+    src = numpy_sources(q, r_nodes, z_nodes)
+    mine = numpy_operators(q, r_nodes, z_nodes, src)
+    shared, _ = compiled(lambda s, src: quadrature.layer_operators(rule, s, src), shape,
+                         quadrature.Sources(*(jnp.asarray(x) for x in src)))
+    on_numpy = shared(shape, quadrature.Sources(*(jnp.asarray(x) for x in src)))
+    agree = {}
+    for name in ("laplace_single", "laplace_double", "stokes_single"):
+        a, b, b2 = mine[OPERATORS.index(name)], np.asarray(getattr(ref, name)), np.asarray(getattr(on_numpy, name))
+        diff = np.abs(a - b)
+        i, j = np.unravel_index(np.argmax(diff), diff.shape)
+        agree[name] = dict(max_abs=float(diff[i, j]), max_entry=float(np.max(np.abs(b))), argmax=[int(i), int(j)],
+                           rel=float(diff[i, j] / np.max(np.abs(b))),
+                           rel_same_sources=float(np.max(np.abs(a - b2)) / np.max(np.abs(b2))))
+        if not (agree[name]["rel"] < OWN_SOURCES_TOL and agree[name]["rel_same_sources"] < TOL):
+            raise SystemExit(f"n={n}: numpy {name} differs from jaxves by {agree[name]['rel']:.2e} of the largest "
+                             f"entry ({agree[name]['rel_same_sources']:.2e} on the same sources)")
+    return agree
+
+
+def step_agreement(n, grid, np_new, ref_new, mirror_new, relabelled_by_jaxves, new_fields):
+    """The numpy step's new state against jaxves's (fails above STEP_TOL or on a different status; a different
+    relabelling decision moves the nodes far more than that), the mirror path's against the general path's, and the numpy relabelling forced on the new shape
+    against jaxves's (fails above RELABEL_TOL)."""
+    ref = as_numpy(ref_new)
+    agree = dict(fields=relative_differences(np_new, ref, STEP_FIELDS),
+                 other_fields=relative_differences(np_new, ref, ("r_prev", "z_prev", "phi_prev", "t", "dt_prev",
+                                                                  "peak_resolution")),
+                 mirror_vs_general=relative_differences(as_numpy(mirror_new), ref, STEP_FIELDS),
+                 status=[int(np_new["status"]), int(ref["status"])],
+                 unevenness=uneven_spacing(grid, ref["r"], ref["z"]), relabelled=bool(relabelled_by_jaxves))
+    worst = max(agree["fields"].values(), key=lambda d: d["rel"])["rel"]
+    if not worst < STEP_TOL or agree["status"][0] != agree["status"][1]:
+        raise SystemExit(f"n={n}: the numpy step differs from jaxves's: {worst:.2e} relative (tolerance {STEP_TOL:g}), "
+                         f"status {agree['status']}")
+    angles = equal_arclength_angles(Shape(jnp.asarray(new_fields[0]), jnp.asarray(new_fields[1])))
+    jax_rows = np.asarray(integrate.relabel_fields(jnp.asarray(new_fields), angles))
+    np_rows = relabelled(grid, new_fields, equal_arclength_angles_np(grid, new_fields[0], new_fields[1]))
+    agree["relabel_forced"] = float(np.max(np.abs(np_rows - jax_rows)) / np.max(np.abs(jax_rows)))
+    if not agree["relabel_forced"] < RELABEL_TOL:
+        raise SystemExit(f"n={n}: numpy relabelling differs from jaxves's by {agree['relabel_forced']:.2e} relative")
+    return agree
 
 
 def measure(n, repeats):
     """Agreement and timings at resolution n."""
     rule = quadrature.rule(n)
-    q = {name: np.asarray(getattr(rule, name)) for name in
-         ("weight", "to_even", "to_odd", "d_even", "d_odd", "log_correction")}
-    shape = with_resolution(jaxves.stress_free_shape(0.9, "prolate", n=32), n)
-    r_nodes, z_nodes = np.asarray(shape.r), np.asarray(shape.z)
-    ops, op_cpu, op_wall = compiled(lambda s: quadrature.layer_operators(rule, s), shape)
-    ref = ops(shape)
-    mine = numpy_operators(q, r_nodes, z_nodes)
-    # the same kernels and assembly on jaxves's source geometry: separates the kernels' differences from
-    # round-off in the interpolated sources (numpy's and XLA's matrix products sum in different orders)
-    jsrc = quadrature.sources(rule, shape)
-    on_jax = numpy_operators(q, r_nodes, z_nodes, [np.asarray(x) for x in (jsrc.r, jsrc.z, jsrc.n_r, jsrc.n_z,
-                                                                          jsrc.jacobian)])
-    agree = {}
-    for name, a, a2, b in zip(("laplace_single", "laplace_double", "stokes_single"), mine, on_jax,
-                              (ref.laplace_single, ref.laplace_double, ref.stokes_single)):
-        b = np.asarray(b)
-        diff = np.abs(a - b)
-        i, j = np.unravel_index(np.argmax(diff), diff.shape)
-        agree[name] = dict(max_abs=float(diff[i, j]), max_entry=float(np.max(np.abs(b))), argmax=[int(i), int(j)],
-                           rel=float(diff[i, j] / np.max(np.abs(b))),
-                           rel_jaxves_sources=float(np.max(np.abs(a2 - b)) / np.max(np.abs(b))))
-        if not agree[name]["rel"] < TOL:
-            raise SystemExit(f"n={n}: numpy {name} differs from jaxves by {agree[name]['rel']:.2e} of the largest entry")
+    q = quadrature_arrays(rule)
+    shape = jaxves.stress_free_shape(0.9, "prolate", n=n)
+    ops, kernels_compile = compiled(lambda s: quadrature.layer_operators(rule, s), shape)
+    agree = operator_agreement(n, q, rule, shape, ops(shape))
     size = 3 * (n + 1)  # electric (implicit charging) and tension-constrained Stokes systems
     rng = np.random.default_rng(n)
     systems = [(np.eye(size) + rng.standard_normal((size, size)) / (3.0 * np.sqrt(size)), rng.standard_normal(size))
                for _ in range(2)]
 
     def np_solves():
-        return [scipy.linalg.lu_solve(scipy.linalg.lu_factor(a, check_finite=False), b, check_finite=False)
-                for a, b in systems]
+        return [lu_solve(a, b) for a, b in systems]
 
     jsys = [tuple(jnp.asarray(x) for x in ab) for ab in systems]
-    solves, _, _ = compiled(lambda s: [jnp.linalg.solve(a, b) for a, b in s], jsys)
-    err = max(float(np.max(np.abs(np.asarray(x) - y))) for x, y in zip(solves(jsys), np_solves()))
-    physics = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), jaxves.Physics(beta=2.0))
-    numerics = jaxves.Numerics(n=n, dt=0.025)
-    state = integrate.initial_state(shape, 0.8 * shape.z / jnp.max(shape.z))
-    step, step_cpu, step_wall = compiled(
-        lambda st: integrate.make_step(physics, numerics, rule)(st, jnp.asarray(0.025), jnp.asarray(1.0)), state)
-    res = dict(pairs=int((n + 1) * rule.alpha.size), quadrature_points=int(rule.alpha.size), system_size=size,
-               agreement=agree, solve_max_difference=err,
-               kernels_compile_s=dict(cpu=op_cpu, wall=op_wall), step_compile_s=dict(cpu=step_cpu, wall=step_wall))
-    res.update(median_times({"numpy kernels": lambda: numpy_operators(q, r_nodes, z_nodes),
-                             "jax kernels": lambda: jax.block_until_ready(ops(shape)),
-                             "numpy solves": np_solves,
-                             "jax solves": lambda: jax.block_until_ready(solves(jsys)),
-                             "jax full step": lambda: jax.block_until_ready(step(state))}, repeats))
-    for key in ("numpy kernels", "jax kernels", "numpy solves", "jax solves", "jax full step"):
-        print(f"n={n:3d} {key:<14} {1e3 * res[key]['cpu']:8.3f} ms CPU {1e3 * res[key]['wall']:8.3f} ms wall", flush=True)
-    return res
+    solves, _ = compiled(lambda s: [jnp.linalg.solve(a, b) for a, b in s], jsys)
+    solve_err = max(float(np.max(np.abs(np.asarray(x) - y))) for x, y in zip(solves(jsys), np_solves()))
+
+    physics = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), presets.get(PRESET).make_physics())
+    numerics = {sym: jaxves.Numerics(n=n, dt=DT, symmetry=sym) for sym in ("none", "mirror")}
+    steppers = {sym: integrate.make_step(physics, numerics[sym], rule) for sym in numerics}
+    dt, level = jnp.asarray(DT), jnp.asarray(LEVEL)
+    state = integrate.initial_state(shape)
+    programs, step_compile = {}, {}
+    for sym, stepper in steppers.items():
+        programs[sym], step_compile[sym] = compiled(take_step, stepper, state, dt, level)
+    for _ in range(PREP_STEPS):
+        state = programs["none"](steppers["none"], state, dt, level)[0]
+    ref_new, ref_fields = programs["none"](steppers["none"], state, dt, level)
+    mirror_new = programs["mirror"](steppers["mirror"], state, dt, level)[0]
+    np_step = NumpyStep(physics, numerics["none"], rule)
+    np_state = as_numpy(state)
+    np_new = np_step(np_state, DT, LEVEL)
+    new_fields = np.stack([np_new[name] for name in ("r", "z", "phi", "zeta")])
+    step_agree = step_agreement(n, np_step.grid, np_new, ref_new, mirror_new, ref_fields.relabelled, new_fields)
+    step_agree["omega"] = DT / float(np_state["dt_prev"])
+
+    def jax_step(sym):
+        return lambda: jax.block_until_ready(programs[sym](steppers[sym], state, dt, level))
+
+    times = median_times({"numpy kernels": lambda: numpy_operators(q, np.asarray(shape.r), np.asarray(shape.z)),
+                          "jax kernels": lambda: jax.block_until_ready(ops(shape)),
+                          "numpy solves": np_solves,
+                          "jax solves": lambda: jax.block_until_ready(solves(jsys)),
+                          "numpy step": lambda: np_step(np_state, DT, LEVEL),
+                          "jax general step": jax_step("none"),
+                          "jax mirror step": jax_step("mirror"),
+                          "numpy relabelling": lambda: relabelled(np_step.grid, new_fields, equal_arclength_angles_np(
+                              np_step.grid, new_fields[0], new_fields[1]))}, repeats)
+    stages = stage_times(np_step, (np_state, DT, LEVEL), repeats)
+    for key, t in times.items():
+        print(f"n={n:3d} {key:<18} {1e3 * t['cpu']:8.3f} ms CPU {1e3 * t['wall']:8.3f} ms wall", flush=True)
+    return dict(pairs=int((n + 1) * rule.alpha.size), quadrature_points=int(rule.alpha.size), system_size=size,
+                agreement=agree, solve_max_difference=solve_err, step_agreement=step_agree, stages=stages,
+                kernels_compile_s=kernels_compile, step_compile_s=step_compile["none"],
+                mirror_step_compile_s=step_compile["mirror"], **times)
 
 
 def report(results, command, stamp):
-    """The results table (markdown lines)."""
+    """The results tables (markdown lines)."""
     ms = lambda r, key, kind="cpu": 1e3 * r[key][kind]  # noqa: E731
-    lines = [f"# One step's operator work: numpy/scipy against jaxves's jitted JAX ({stamp})", "",
+    first = next(iter(results.values()))
+    lines = [f"# One time step: numpy/scipy against jaxves's jitted JAX ({stamp})", "",
              f"Command: `{command}` on {platform.node()} ({os.cpu_count()} cores, "
              f"{platform.processor() or platform.machine()}), jax {jax.__version__}, numpy {np.__version__}, "
              f"scipy {scipy.__version__}, CPU backend, float64, OPENBLAS_NUM_THREADS=1, "
              f"XLA_FLAGS='{os.environ.get('XLA_FLAGS', '')}', "
              + (f"process pinned to core {PINNED} (os.sched_setaffinity; --no-pin: not)." if PINNED is not None
-                else "process not pinned to one core (XLA's runtime may use a second thread)."), "",
-             "**What the numpy side covers**: the ring kernels (Laplace S, D, Stokes single layer) at every "
-             "(node, quadrature point) pair from the closed forms in scipy.special.ellipkm1/ellipk/ellipe "
-             "(power series in m for m < 0.05), their assembly into the three dense matrices on node values "
-             "(the quadrature rule and log correction of jaxves.quadrature.rule(n), full targets, no mirror), and "
-             "the step's two dense solves of size 3(n+1) (scipy.linalg.lu_factor + lu_solve, check_finite=False, "
-             "on random well-conditioned matrices I + N(0,1)/(3 sqrt(size)) of that size). That is the dominant "
-             "operator work of a step, **not a whole step**: geometry, tractions, the bending Jacobian, the "
-             "system's assembly, relabelling and diagnostics are not in it. The JAX side is the same work: "
-             "jit(layer_operators) and jit of two jnp.linalg.solve; the last column is jaxves's whole jitted "
-             "step (integrate.make_step, nu = 0.9 prolate, beta = 2, as in profile_step.py) for reference.", "",
+                else "process not pinned to one core (XLA's runtime may use a second thread).")
+             + f" Every JAX program is compiled as jaxves compiles its step: jax.jit with compiler_options = "
+             f"jaxves.compilation.options(False) = {compilation.options(False)} on this CPU.", "",
              "Median of repeated rounds (each round calls every timed function twice, timing the second call, so "
-             "that numpy and JAX see the same load on this shared machine), process CPU time (wall time in the second table); "
-             "ratio = numpy / jax."]
+             "that numpy and JAX see the same load on this shared machine), process CPU time (wall time in the "
+             "second table of each section); ratio = numpy / jax. The JAX times are one call of the compiled "
+             "program each, its dispatch included (jaxves runs its steps in chunks of a lax.scan).", "",
+             "## The whole step", "",
+             f"**numpy step**: `NumpyStep`, jaxves.integrate.Stepper's step written in numpy/scipy on the general path "
+             f"(no mirror symmetry), lam = 1, no poration, resolved field, SBDF2, field on (level {LEVEL}), "
+             f"dt = {DT}: extrapolation and spectral geometry (differentiation matrices from numpy's FFT), the ring "
+             "kernels and the three dense operators of the section below, the electric system coupled with the "
+             "implicit charging (scipy LU, 3(n+1)), the Maxwell tractions, the bending force and the Jacobian of "
+             "bending plus tension force (analytic: the chain rule in forward mode by hand, `Dual`, along all "
+             "2(n+1) coordinate directions at once; exact to round-off, as jaxves's forward-mode AD), the tension and "
+             "divergence matrices, the tension-constrained Stokes system (scipy LU, 3(n+1)), the relabelling test "
+             "(spacing unevenness), the area, volume, crossing and finiteness checks and the new state. "
+             f"**jaxves general / mirror**: jaxves.integrate.make_step(physics, Numerics(n, dt={DT}, symmetry="
+             "'none' / 'mirror')), jitted; the mirror path is what jaxves takes for these symmetric cases "
+             "(symmetry 'auto'). Input of all three: the jaxves state after "
+             f"{PREP_STEPS} steps of the {PRESET} preset from the stress-free nu = 0.9 prolate shape (SBDF1, then "
+             f"SBDF2 with omega = {first['step_agreement']['omega']:g}; a charging membrane)."]
+    header = ("| n | numpy step (ms) | jaxves general (ms) | ratio | jaxves mirror (ms) | ratio "
+              "| jaxves general / mirror |")
+    for kind in ("cpu", "wall"):
+        lines += ["", f"{'Process CPU' if kind == 'cpu' else 'Wall'} time:", "", header, "|---" * 7 + "|"]
+        for n, r in results.items():
+            num, gen, mir = (ms(r, k, kind) for k in ("numpy step", "jax general step", "jax mirror step"))
+            lines.append(f"| {n} | {num:.3f} | {gen:.3f} | {num / gen:.2f} | {mir:.3f} | {num / mir:.2f} "
+                         f"| {gen / mir:.2f} |")
+    lines += ["", "Agreement of the new state (r, z, phi_m, tension zeta): max |numpy - jaxves general| (and that over "
+              f"max |jaxves|; required < {STEP_TOL:g} relative, see below); the status codes agree; r_prev, z_prev, "
+              "phi_prev, t, dt_prev and peak_resolution are compared too (largest relative difference listed). "
+              "'mirror vs general': jaxves's two paths against each other, largest relative difference over the four "
+              "fields. Relabelling: the spacing unevenness max/min s' - 1 of the new shape (the step relabels above "
+              f"{jaxves.Numerics().reparametrize_threshold}); 'forced relabelling': the numpy relabelling "
+              "(equal-arclength Newton angles and spectral interpolation) of the numpy step's new fields against "
+              f"jaxves's equal_arclength_angles + relabel_fields, relative (required < {RELABEL_TOL:g}).", "",
+              "| n | r | z | phi_m | zeta | other fields | mirror vs general | unevenness | relabelled | "
+              "forced relabelling |", "|---" * 10 + "|"]
+    for n, r in results.items():
+        a = r["step_agreement"]
+        cells = [f"{a['fields'][k]['max_abs']:.1e} ({a['fields'][k]['rel']:.1e})" for k in STEP_FIELDS]
+        other = max(d["rel"] for d in a["other_fields"].values())
+        mirror = max(d["rel"] for d in a["mirror_vs_general"].values())
+        lines.append(f"| {n} | " + " | ".join(cells) + f" | {other:.1e} | {mirror:.1e} | {a['unevenness']:.4f} | "
+                     f"{'yes' if a['relabelled'] else 'no'} | {a['relabel_forced']:.1e} |")
+    lines += ["", "The numpy step by stage (median CPU ms of each stage over instrumented calls, and its share of "
+              "their sum); 'relabelling' is the equal-arclength relabelling that the step runs only when the "
+              "spacing is uneven (not in this step; timed alone, forced on the new state); for reference, jaxves's "
+              "jitted layer_operators ('jax kernels' of the section below) and the rest of its general step (its "
+              "whole step minus those).", "",
+              "| stage | " + " | ".join(f"n={n} (ms) | share" for n in results) + " |",
+              "|---" * (1 + 2 * len(results)) + "|"]
+    for stage in NumpyStep.STAGES:
+        cells = []
+        for r in results.values():
+            total = sum(t["cpu"] for t in r["stages"].values())
+            cells.append(f"{1e3 * r['stages'][stage]['cpu']:.3f} | {100 * r['stages'][stage]['cpu'] / total:.0f} %")
+        lines.append(f"| {stage} | " + " | ".join(cells) + " |")
+    rows = (("sum of the stages", lambda r: 1e3 * sum(t["cpu"] for t in r["stages"].values())),
+            ("numpy step, uninstrumented", lambda r: ms(r, "numpy step")),
+            ("numpy relabelling (when needed)", lambda r: ms(r, "numpy relabelling")),
+            ("jaxves: kernels (jit(layer_operators))", lambda r: ms(r, "jax kernels")),
+            ("jaxves: rest of the general step", lambda r: ms(r, "jax general step") - ms(r, "jax kernels")),
+            ("numpy: rest of the step (sum minus kernels)",
+             lambda r: 1e3 * sum(t["cpu"] for s, t in r["stages"].items() if s != "kernels")))
+    for name, value in rows:
+        lines.append(f"| {name} | " + " | ".join(f"{value(r):.3f} | " for r in results.values()) + " |")
+    lines += ["", "## One step's operator work", "",
+              "**What the numpy side covers**: the ring kernels (Laplace S, D, Stokes single layer) at every "
+              "(node, quadrature point) pair from the closed forms in scipy.special.ellipkm1/ellipk/ellipe "
+              "(power series in m for m < 0.05), their assembly into the three dense matrices on node values "
+              "(the quadrature rule and log correction of jaxves.quadrature.rule(n), full targets, no mirror), and "
+              "the step's two dense solves of size 3(n+1) (scipy.linalg.lu_factor + lu_solve, check_finite=False, "
+              "on random well-conditioned matrices I + N(0,1)/(3 sqrt(size)) of that size), on the stress-free "
+              "nu = 0.9 prolate shape. The JAX side is the same work: jit(layer_operators) and jit of two "
+              "jnp.linalg.solve; the last column is jaxves's whole general step of the section above.",]
     header = ("| n | pairs | numpy kernels (ms) | jax kernels (ms) | ratio | numpy solves (ms) | jax solves (ms) | ratio "
               "| numpy sum (ms) | jax sum (ms) | ratio | jaxves full step (ms) |")
     for kind in ("cpu", "wall"):
@@ -292,30 +797,31 @@ def report(results, command, stamp):
             nk, jk, ns, js = (ms(r, k, kind) for k in ("numpy kernels", "jax kernels", "numpy solves", "jax solves"))
             lines.append(f"| {n} | {r['pairs']} | {nk:.3f} | {jk:.3f} | {nk / jk:.2f} | {ns:.3f} | {js:.3f} | "
                          f"{ns / js:.2f} | {nk + ns:.3f} | {jk + js:.3f} | {(nk + ns) / (jk + js):.2f} | "
-                         f"{ms(r, 'jax full step', kind):.3f} |")
+                         f"{ms(r, 'jax general step', kind):.3f} |")
     lines += ["", "Compile (CPU s / wall s, once per n, not in the times above):", "",
-              "| n | jit(layer_operators) | jaxves full step |", "|---|---|---|"]
+              "| n | jit(layer_operators) | jaxves general step | jaxves mirror step |", "|---|---|---|---|"]
     for n, r in results.items():
-        c, s = r["kernels_compile_s"], r["step_compile_s"]
-        lines.append(f"| {n} | {c['cpu']:.2f} / {c['wall']:.2f} | {s['cpu']:.2f} / {s['wall']:.2f} |")
-    names = ("laplace_single", "laplace_double", "stokes_single")
-    lines += ["", f"Agreement with jaxves.quadrature.layer_operators (float64, jitted): max |numpy - jaxves| / "
-              f"max |jaxves| per matrix (required < {TOL:g}), with the (row, column) of the largest difference; "
-              "'on jaxves sources': the numpy kernels and assembly fed jaxves.quadrature.sources' geometry instead "
-              "of their own numpy interpolation of the nodes. The difference between the two columns is round-off "
-              "in the interpolated source geometry (numpy's and XLA's matrix products sum in different orders, "
-              "one ulp apart), amplified where a quadrature point lies close to a target. At a pole target "
-              "(row 0 or n), for example, the nearest source ring lies only ~1e-8-1e-7 from the pole in z (the "
-              "pole panels are graded), so one ulp of its interpolated z (~2e-16 |z|) changes z - z0, and the "
-              "double layer's n . (x - x0), by ~1e-9 relatively; with the same sources the matrices agree to "
-              "round-off. Solves: max |x_numpy - x_jax|.", "",
-              "| n | Laplace S | Laplace D | Stokes single | on jaxves sources (S, D, Stokes) "
+        c, s, m = r["kernels_compile_s"], r["step_compile_s"], r["mirror_step_compile_s"]
+        lines.append(f"| {n} | {c['cpu']:.2f} / {c['wall']:.2f} | {s['cpu']:.2f} / {s['wall']:.2f} "
+                     f"| {m['cpu']:.2f} / {m['wall']:.2f} |")
+    lines += ["", "Agreement with jaxves.quadrature.layer_operators (float64, jitted as above): max |numpy - jaxves| / "
+              f"max |jaxves| per matrix, each side interpolating its own source geometry from the nodes (required < "
+              f"{OWN_SOURCES_TOL:g}), with the (row, column) of the largest difference; 'same sources': jaxves's "
+              "layer_operators given numpy's source geometry (quadrature.Sources), i.e. the kernels and assembly "
+              f"alone (required < {TOL:g}). The difference between the two is round-off in the interpolated source "
+              "geometry (numpy's and XLA's matrix products sum in different orders, one ulp apart; more so with "
+              "XLA's 512-bit vectors), amplified where a quadrature point lies close to a target. At a pole target "
+              "(row 0 or n) the nearest source ring lies only ~1e-8-1e-7 from the pole in z (the pole panels are "
+              "graded), so one ulp of its interpolated z (~2e-16 |z|) changes z - z0, and the double layer's "
+              "n . (x - x0), by ~1e-9 relatively; with the same sources the matrices agree to round-off. "
+              "Solves: max |x_numpy - x_jax|.", "",
+              "| n | Laplace S | Laplace D | Stokes single | same sources (S, D, Stokes) "
               "| largest entries (S, D, Stokes) | solves |", "|---|---|---|---|---|---|---|"]
     for n, r in results.items():
         a = r["agreement"]
-        lines.append(f"| {n} | " + " | ".join(f"{a[k]['rel']:.1e} at {tuple(a[k]['argmax'])}" for k in names) + " | "
-                     + ", ".join(f"{a[k]['rel_jaxves_sources']:.1e}" for k in names) + " | "
-                     + ", ".join(f"{a[k]['max_entry']:.3g}" for k in names) + f" | {r['solve_max_difference']:.1e} |")
+        lines.append(f"| {n} | " + " | ".join(f"{a[k]['rel']:.1e} at {tuple(a[k]['argmax'])}" for k in OPERATORS)
+                     + " | " + ", ".join(f"{a[k]['rel_same_sources']:.1e}" for k in OPERATORS) + " | "
+                     + ", ".join(f"{a[k]['max_entry']:.3g}" for k in OPERATORS) + f" | {r['solve_max_difference']:.1e} |")
     return lines
 
 
@@ -336,6 +842,7 @@ def main(argv=None):
     with open(args.out + ".json", "w") as f:
         json.dump(dict(date=stamp, command=command, machine=platform.node(), cores=os.cpu_count(), pinned_core=PINNED,
                        jax=jax.__version__, numpy=np.__version__, scipy=scipy.__version__,
+                       compiler_options=compilation.options(False),
                        results={str(n): r for n, r in results.items()}), f, indent=1)
     print("\n".join(lines))
 

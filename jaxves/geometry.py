@@ -188,27 +188,42 @@ def _dense_search(n: int, odd: bool, oversample: int):
     return fine, spectral.interpolation_matrix(n, fine, odd)
 
 
-def _extremum(f, odd: bool, sign: float, oversample: int = 8, newton_steps: int = 4):
-    """sign * max(sign * f) of the interpolant: dense search then Newton on f'(alpha) = 0."""
-    n = f.shape[-1] - 1
-    fine, to_fine = _dense_search(n, odd, oversample)
-    values = jnp.asarray(to_fine) @ f
+@functools.partial(jax.jit, static_argnames=("oversample", "newton_steps"))  # eager calls: compiled once
+def extents(shape: Shape, oversample: int = 8, newton_steps: int = 4):
+    """(max z - min z, 2 max r) of the continuous curve.
+
+    Each extremum of the interpolant: the largest of a dense search (oversample n + 1 angles,
+    cached interpolation matrices), refined by Newton on f'(alpha) = 0 (steps clipped to one node
+    spacing; never below the dense value). The three extrema (max z, min z, max r) iterate together,
+    on the real series coefficients of z (cosines) and r (sines) (``spectral.series_matrix``).
+    """
+    n = shape.n
+    fine, z_fine = _dense_search(n, False, oversample)
+    _, r_fine = _dense_search(n, True, oversample)
+    z_values, r_values = jnp.asarray(z_fine) @ shape.z, jnp.asarray(r_fine) @ shape.r
+    sign = jnp.array([1.0, -1.0, 1.0])
+    dense = jnp.stack([jnp.max(z_values), -jnp.min(z_values), jnp.max(r_values)])
+    start = jnp.asarray(fine)[jnp.stack([jnp.argmax(z_values), jnp.argmin(z_values), jnp.argmax(r_values)])]
+    z_coef = jnp.asarray(spectral.series_matrix(n, False)) @ shape.z
+    coef = jnp.stack([z_coef, z_coef, jnp.asarray(spectral.series_matrix(n, True)) @ shape.r])
+    odd = jnp.array([False, False, True])[:, None]
+    k = jnp.arange(n + 1)
+
+    def waves(a):
+        """The basis of f, of f' and of f'' at the angles a (3,): (3, n+1) each."""
+        cos, sin = jnp.cos(k * a[:, None]), jnp.sin(k * a[:, None])
+        return jnp.where(odd, sin, cos), k * jnp.where(odd, cos, -sin), -k * k * jnp.where(odd, sin, cos)
+
     def newton(_, a):
-        d1 = spectral.evaluate(f, a, odd, order=1)
-        d2 = spectral.evaluate(f, a, odd, order=2)
+        _, first, second = waves(a)
+        d1, d2 = jnp.sum(coef * first, axis=-1), jnp.sum(coef * second, axis=-1)
         step = jnp.where(jnp.abs(d2) > 0, d1 / jnp.where(d2 == 0, 1.0, d2), 0.0)
         return jnp.clip(a - jnp.clip(step, -jnp.pi / n, jnp.pi / n), 0.0, jnp.pi)
 
     # fori_loop rather than an unrolled loop: one compiled body (compile time)
-    a = jax.lax.fori_loop(0, newton_steps, newton, jnp.asarray(fine)[jnp.argmax(sign * values)])
-    return jnp.maximum(sign * spectral.evaluate(f, a, odd), jnp.max(sign * values)) * sign
-
-
-@jax.jit  # compiled once: eager calls would re-trace the Newton fori_loops every time
-def extents(shape: Shape):
-    """(max z - min z, 2 max r) of the continuous curve."""
-    height = _extremum(shape.z, False, 1.0) - _extremum(shape.z, False, -1.0)
-    return height, 2.0 * _extremum(shape.r, True, 1.0)
+    a = jax.lax.fori_loop(0, newton_steps, newton, start)
+    extrema = jnp.maximum(sign * jnp.sum(coef * waves(a)[0], axis=-1), dense)
+    return extrema[0] + extrema[1], 2.0 * extrema[2]
 
 
 def aspect_ratio(shape: Shape):

@@ -90,6 +90,14 @@ def _series_weights(n: int):
     return w / (2 * n)
 
 
+@functools.lru_cache(maxsize=None)
+def series_matrix(n: int, odd: bool) -> np.ndarray:
+    """(n+1, n+1) matrix S with c = S @ f the real coefficients of the interpolant (numpy, cached):
+    f(alpha) = sum_k c_k cos(k alpha) (even) or sum_k c_k sin(k alpha) (odd), k = 0..n."""
+    spectra = np.fft.rfft(_extended_identity(n, odd), axis=1) * _series_weights(n)  # (basis j, mode k)
+    return (-spectra.imag if odd else spectra.real).T
+
+
 def evaluate(f, alpha, odd: bool, order: int = 0):
     """The trigonometric interpolant of f (or its derivative) at arbitrary angles.
 

@@ -263,6 +263,53 @@ def test_aspect_ratio(q):
     assert abs(height - 2 * c) < 1e-12 and abs(diameter - 2 * b) < 1e-12
 
 
+def test_extents_between_nodes_against_a_brute_force_search():
+    """Extrema that fall between the nodes, on an up-down asymmetric shape with dimpled poles: extents (dense search, then
+    Newton on the three extrema together) against a bounded scalar search on the same interpolant
+    (spectral.evaluate; 1e-12 in the angle gives ~1e-24 in the value), to round-off."""
+    import scipy.optimize
+
+    from jaxves import spectral
+
+    n = 24
+    alpha = spectral.nodes(n)
+    shape = g.Shape(jnp.asarray(np.sin(alpha) * (1.0 + 0.2 * np.cos(alpha) + 0.1 * np.sin(2.0 * alpha) ** 2)),
+                    jnp.asarray(np.cos(alpha) - 0.6 * np.cos(2.0 * alpha) - 0.45 * np.cos(3.0 * alpha)))  # dimpled poles
+
+    def extremum(f, odd, sign):
+        def value(a):
+            return -sign * float(spectral.evaluate(f, jnp.asarray(a), odd))
+        grid = np.linspace(0.0, np.pi, 4001)
+        start = grid[np.argmin([value(a) for a in grid[::40]]) * 40]
+        found = scipy.optimize.minimize_scalar(value, bounds=(max(0.0, start - 0.1), min(np.pi, start + 0.1)),
+                                               method="bounded", options=dict(xatol=1e-12))
+        return -sign * found.fun, found.x
+
+    (z_max, a_top), (z_min, a_bottom), (r_max, a_equator) = (extremum(shape.z, False, 1.0),
+                                                            extremum(shape.z, False, -1.0),
+                                                            extremum(shape.r, True, 1.0))
+    for a in (a_top, a_bottom, a_equator):  # none at a node (nor at the dense search's angles): Newton sets them
+        assert np.min(np.abs(a - alpha)) > 0.1 * np.pi / n
+    height, diameter = g.extents(shape)
+    assert float(height) == pytest.approx(z_max - z_min, abs=1e-13)
+    assert float(diameter) == pytest.approx(2.0 * r_max, abs=1e-13)
+
+
+def test_series_matrix_gives_the_cosine_and_sine_coefficients():
+    """spectral.series_matrix on sampled trigonometric polynomials returns their coefficients."""
+    from jaxves import spectral
+
+    n = 16
+    alpha = spectral.nodes(n)
+    even = 0.5 + np.cos(2.0 * alpha) - 0.3 * np.cos(5.0 * alpha)
+    odd = np.sin(alpha) + 0.25 * np.sin(7.0 * alpha)
+    expected_even, expected_odd = np.zeros(n + 1), np.zeros(n + 1)
+    expected_even[[0, 2, 5]] = 0.5, 1.0, -0.3
+    expected_odd[[1, 7]] = 1.0, 0.25
+    np.testing.assert_allclose(spectral.series_matrix(n, False) @ even, expected_even, rtol=0, atol=1e-14)
+    np.testing.assert_allclose(spectral.series_matrix(n, True) @ odd, expected_odd, rtol=0, atol=1e-14)
+
+
 @pytest.mark.parametrize("q", [0.5, 1.5, 2.0])
 def test_resample_equal_arclength_and_shape_unchanged(q):
     n = 128
