@@ -94,10 +94,11 @@ def limits(drive, numerics) -> Limits:
 
 
 def start_control(lim: Limits, hist) -> Control:
-    """The controller at the start of a run (the first step: lim.first, SBDF1)."""
+    """The controller at the start of a run (the first step: lim.first, SBDF1); its leaves strongly typed,
+    as the controller a chunk returns (``jaxves.simulate``'s next chunk then reuses the compiled program)."""
     i0 = jnp.asarray(0, jnp.int32)
-    return Control(dt=lim.first, err_prev=jnp.asarray(1.0), older=hist.prev, t_older=hist.t_prev, since_restart=i0,
-                   restart=jnp.asarray(True), accepted=i0, rejected=i0)
+    return Control(dt=jnp.asarray(lim.first, jnp.float64), err_prev=jnp.asarray(1.0, jnp.float64), older=hist.prev,
+                   t_older=hist.t_prev, since_restart=i0, restart=jnp.asarray(True), accepted=i0, rejected=i0)
 
 
 def step_level(drive, t0, t1):

@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import functools
 import os
+import threading
 
 import equinox as eqx
 import jax
@@ -83,11 +84,10 @@ def array_jit(fn, *, quick: bool = False):
 
 
 def _by_backend(make, fn, quick: bool):
-    """``make(compiler_options)`` per back end, built at the first call there."""
+    """``make(compiler_options)`` per back end, built at the first call there (``call.lower`` lowers it)."""
     compiled = {}
 
-    @functools.wraps(fn)
-    def call(*args, **kwargs):
+    def program(args, kwargs):
         # Inside an enclosing program (a new array is then a tracer) or a transformation (traced
         # arguments: grad and vmap stage the program too), XLA's defaults: JAX takes compiler options
         # on top-level programs only.
@@ -95,9 +95,33 @@ def _by_backend(make, fn, quick: bool):
         key = None if staged else jax.default_backend()
         if key not in compiled:
             compiled[key] = make(None if staged else options(quick))
-        return compiled[key](*args, **kwargs)
+        return compiled[key]
 
+    @functools.wraps(fn)
+    def call(*args, **kwargs):
+        return program(args, kwargs)(*args, **kwargs)
+
+    call.lower = lambda *args, **kwargs: program(args, kwargs).lower(*args, **kwargs)
     return call
+
+
+def compile_ahead(program, *args, **kwargs) -> threading.Thread:
+    """Compile ``program`` (made by this module) for these arguments in a background thread.
+
+    XLA compiles outside the GIL, so the caller's next work (the t = 0 electrostatics, say) runs on
+    another core meanwhile; a later call whose arguments have the same shapes, dtypes and static
+    values finds the program compiled (JAX's in-memory cache). Join the thread before that call
+    (else the call compiles the program a second time). A failure is left to the call to raise.
+    """
+    def work():
+        try:
+            program.lower(*args, **kwargs).compile()
+        except Exception:  # noqa: BLE001 -- the call itself compiles again and raises
+            pass
+
+    thread = threading.Thread(target=work, name=f"compile {getattr(program, '__name__', 'program')}", daemon=True)
+    thread.start()
+    return thread
 
 
 def by_numerics(numerics_of):
@@ -106,10 +130,14 @@ def by_numerics(numerics_of):
     def wrap(fn):
         optimised, quick = jit(fn), jit(fn, quick=True)
 
+        def chosen(args, kwargs):
+            return optimised if numerics_of(*args, **kwargs).optimise else quick
+
         @functools.wraps(fn)
         def call(*args, **kwargs):
-            return (optimised if numerics_of(*args, **kwargs).optimise else quick)(*args, **kwargs)
+            return chosen(args, kwargs)(*args, **kwargs)
 
+        call.lower = lambda *args, **kwargs: chosen(args, kwargs).lower(*args, **kwargs)
         return call
 
     return wrap

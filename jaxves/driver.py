@@ -133,10 +133,24 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_ramp(pulse_steps, numerics)))
         restarts = pulse_steps.restarts(n_steps)
         level0 = jnp.asarray(levels[0])
+    times = frame_times(t_end, save_every)
+    steps_per_chunk, frames_per_chunk = int(steps_per_chunk), int(frames_per_chunk)
+    # the first chunk's program compiles on another core while the start is computed (on blank inputs)
+    blank_state, blank_hist = (jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), x)
+                               for x in jax.eval_shape(_start, stepper, shape, level0)[:2])
+    if numerics.adaptive:
+        slots = _adaptive_slots(numerics, save_every, frames_per_chunk)
+        first = (_adaptive_chunk,) + _adaptive_chunk_inputs(
+            stepper, pulse_steps, adaptive.limits(pulse_steps, numerics), blank_state, blank_hist, None, t_end,
+            times[:slots], frames_per_chunk, slots, steps_per_chunk)
+    else:
+        first = (advance,) + _fixed_chunk_inputs(stepper, blank_state, blank_hist, dts, levels, restarts, 0,
+                                                 min(steps_per_chunk, dts.size), times[:0], steps_per_chunk,
+                                                 frames_per_chunk)
+    ahead = compilation.compile_ahead(*first)
     state, hist, fields0, scalars0, nu_shape = _start(stepper, shape, level0)
     if abs(float(nu_shape) - float(physics.nu)) > 1e-3:
         warnings.warn(f"the initial shape has reduced volume {float(nu_shape):.4f}, physics.nu = {float(physics.nu):.4f}")
-    times = frame_times(t_end, save_every)
     metadata = dict(pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
                     symmetry=numerics.symmetry, field_model=numerics.field_model,
                     **(dict(rtol=numerics.rtol, atol=numerics.atol) if numerics.adaptive else dict(steps=int(dts.size))))
@@ -151,12 +165,13 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         if on_chunk is not None:
             on_chunk(record.result(state))
 
+    ahead.join()
     if numerics.adaptive:
-        state = _run_adaptive(stepper, pulse_steps, numerics, state, hist, t_end, times, record, after_chunk,
-                              int(steps_per_chunk), int(frames_per_chunk))
+        state = _run_adaptive(stepper, pulse_steps, numerics, state, hist, t_end, times, save_every, record,
+                              after_chunk, steps_per_chunk, frames_per_chunk)
     else:
         state = _run_fixed(stepper, shape, physics, numerics, state, hist, dts, levels, restarts, times, record,
-                           after_chunk, int(steps_per_chunk), int(frames_per_chunk), checkpoint)
+                           after_chunk, steps_per_chunk, frames_per_chunk, checkpoint)
     if progress is True:
         bar.close()
     result = record.result(state)
@@ -182,12 +197,8 @@ def _run_fixed(stepper, shape, physics, numerics, state, hist, dts, levels, rest
     for index, (begin, end, group) in enumerate(chunks[first:], start=first):
         if int(state.status) != STATUS_OK:
             break
-        pad = steps_per_chunk - (end - begin)
-        save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
-        state, hist, rows, row_levels, scalars = advance(
-            stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
-            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(np.pad(restarts[begin:end], (0, pad))),
-            jnp.asarray(save_ts), True, steps_per_chunk)
+        state, hist, rows, row_levels, scalars = advance(*_fixed_chunk_inputs(
+            stepper, state, hist, dts, levels, restarts, begin, end, group, steps_per_chunk, frames_per_chunk))
         record.add(scalars, end - begin, group, rows, row_levels)
         if checkpoint is not None:
             checkpoints.save(checkpoint, key, index + 1, (state, hist), record.arrays())
@@ -197,23 +208,51 @@ def _run_fixed(stepper, shape, physics, numerics, state, hist, dts, levels, rest
     return state
 
 
-def _run_adaptive(stepper, drive, numerics, state, hist, t_end, times, record, after_chunk, steps_per_chunk,
-                  frames_per_chunk):
+def _fixed_chunk_inputs(stepper, state, hist, dts, levels, restarts, begin, end, group, steps_per_chunk,
+                        frames_per_chunk):
+    """The arguments of ``advance`` for the planned steps begin:end and the frame times ``group``
+    (padded to the chunk's fixed sizes: dt = 0 steps, frames at infinity)."""
+    pad = steps_per_chunk - (end - begin)
+    save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
+    return (stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
+            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(np.pad(restarts[begin:end], (0, pad))),
+            jnp.asarray(save_ts), True, steps_per_chunk)
+
+
+def _adaptive_chunk_inputs(stepper, drive, lim, state, hist, ctrl, t_end, window, frames_per_chunk, slots,
+                           steps_per_chunk):
+    """The arguments of ``_adaptive_chunk`` that save the frames at the times ``window`` (``slots`` of
+    them, padded with infinity): the chunk ends after the step that passes the frames_per_chunk-th;
+    ctrl None: the control's start."""
+    save_ts = np.concatenate([window, np.full(slots - window.size, np.inf)])
+    until = float(window[:frames_per_chunk][-1]) if window.size else np.inf
+    ctrl = adaptive.start_control(lim, hist) if ctrl is None else ctrl
+    return (stepper, drive, lim, state, hist, ctrl, jnp.asarray(t_end), jnp.asarray(until), jnp.asarray(save_ts),
+            steps_per_chunk)
+
+
+def _adaptive_slots(numerics, save_every, frames_per_chunk) -> int:
+    """Frames an error-controlled chunk saves: frames_per_chunk, and those its last step (at most
+    numerics.dt long) can pass beyond them."""
+    return frames_per_chunk + int(np.ceil(numerics.dt / save_every)) + 1
+
+
+def _run_adaptive(stepper, drive, numerics, state, hist, t_end, times, save_every, record, after_chunk,
+                  steps_per_chunk, frames_per_chunk):
     """Error-controlled steps (``jaxves.adaptive``) in compiled chunks of at most steps_per_chunk
-    attempts, each ending after the step that passes its last frame time: the steps are those of
-    ``jaxves.solve`` with the same numerics; the final state."""
+    attempts, each ending after the step that passes its frames_per_chunk-th frame time (and saving
+    the later frames that step passes too): the steps are those of ``jaxves.solve`` with the same
+    numerics; the final state."""
     lim = adaptive.limits(drive, numerics)
-    ctrl = adaptive.start_control(lim, hist)
+    slots = _adaptive_slots(numerics, save_every, frames_per_chunk)
+    ctrl = None
     done = 0
     while int(state.status) == STATUS_OK and float(state.t) < t_end * (1 - 1e-12):
-        group = times[done:done + frames_per_chunk]
-        save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
-        until = float(group[-1]) if group.size else np.inf
-        state, hist, ctrl, rows, row_levels, scalars, accepted = _adaptive_chunk(
-            stepper, drive, lim, state, hist, ctrl, jnp.asarray(t_end), jnp.asarray(until), jnp.asarray(save_ts),
-            steps_per_chunk)
-        reached = int(np.sum(group <= float(state.t) * (1 + 1e-12)))
-        record.add(scalars, int(accepted), group[:reached], rows, row_levels)
+        window = times[done:done + slots]
+        state, hist, ctrl, rows, row_levels, scalars, accepted = _adaptive_chunk(*_adaptive_chunk_inputs(
+            stepper, drive, lim, state, hist, ctrl, t_end, window, frames_per_chunk, slots, steps_per_chunk))
+        reached = int(np.sum(window <= float(state.t) * (1 + 1e-12)))
+        record.add(scalars, int(accepted), window[:reached], rows, row_levels)
         done += reached
         after_chunk(state)
     return state

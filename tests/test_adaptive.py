@@ -150,6 +150,22 @@ def test_simulate_in_chunks_takes_the_steps_of_solve():
                                sol.ys["aspect_ratio"], rtol=0, atol=1e-8)
 
 
+def test_simulate_keeps_every_frame_when_a_step_passes_several():
+    """Frames every 0.05 with steps up to 0.5 in chunks of 3 frames: after the switch-off at t = 1 the
+    step that ends a chunk passes frames of the next chunk (the run lost them, before the chunk saved
+    those too). All 61 frames are there, at the dense output of solve's run to 1e-8 (the tolerance of
+    test_simulate_in_chunks_takes_the_steps_of_solve)."""
+    numerics = jaxves.Numerics(n=N, dt=0.5, rtol=1e-5, atol=1e-5)
+    pulse = pulses.unipolar(1.0)
+    res = jaxves.simulate(SHAPE, PHYSICS, pulse, 3.0, numerics, save_every=0.05, steps_per_chunk=7,
+                          frames_per_chunk=3)
+    np.testing.assert_allclose(res.frame_t, np.linspace(0.0, 3.0, 61), rtol=0, atol=1e-12)
+    assert np.max(np.diff(res.t)) > 3 * 0.05  # some steps pass several frames
+    sol = jaxves.solve(SHAPE, PHYSICS, pulse, 3.0, numerics, jaxves.SaveAt(ts=res.frame_t))
+    np.testing.assert_allclose([float(res.shape_at(i).aspect_ratio) for i in range(res.frame_t.size)],
+                               sol.ys["aspect_ratio"], rtol=0, atol=1e-8)
+
+
 def test_entry_points_with_planned_steps_refuse_tolerances_before_compiling():
     numerics = jaxves.Numerics(n=N, rtol=1e-4)
     with pytest.raises(ValueError, match="rtol"):

@@ -91,3 +91,29 @@ def test_wide_vectors_reproduce_the_default_width(start16):
     assert float(jnp.max(jnp.abs(default.r - state.r))) > 1e-3  # the shape has moved
     for name in ("r", "z", "phi", "zeta"):
         np.testing.assert_allclose(getattr(wide, name), getattr(default, name), rtol=0, atol=1e-12)
+
+
+@pytest.mark.parametrize("numerics", [jaxves.Numerics(n=16, dt=0.05),
+                                      jaxves.Numerics(n=16, dt=0.5, rtol=1e-5, atol=1e-5)],
+                         ids=["fixed", "adaptive"])
+def test_simulate_compiles_its_chunk_program_once(start16, numerics, caplog):
+    """simulate compiles its chunk program (solver.advance, or driver._adaptive_chunk with error-controlled
+    steps) once for all its chunks: ahead, on another thread, while the start is computed (the call then
+    finds it compiled), and the next chunks' inputs match the first's in shapes and types (the adaptive
+    controller's start is strongly typed, as the controller a chunk returns). Chunk sizes no other test
+    uses, so the program is new to this process."""
+    import logging
+
+    import jax
+
+    program = "_adaptive_chunk" if numerics.adaptive else "advance"
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING, logger="jax"):
+            result = jaxves.simulate(start16, jaxves.Physics(nu=0.9, beta=2.0, sigma_r=0.1), pulses.unipolar(1.0), 2.0,
+                                     numerics, save_every=0.1, steps_per_chunk=7, frames_per_chunk=3)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert result.ok and result.frame_t.size == 21  # 7 chunks at least
+    requests = [r for r in caplog.records if r.getMessage().startswith(f"Compiling jit({program})")]
+    assert len(requests) == 1
