@@ -14,7 +14,7 @@ folder):
    CPU ms per step on the second call, on one core (the process pinned to it:
    XLA's CPU runtime keeps a second thread even with one Eigen thread);
 3. the stages of one step: ``benchmarks/profile_step.py --n 32`` of each tree, on one core;
-4. sweep throughput: ``jaxves.sweep.run_sweep`` of 16 UP members (beta x width)
+4. sweep throughput: ``jaxves.sweep.run_sweep`` of 64 UP members (8 beta x 8 widths)
    at n = 24, dt = 0.05, t_end = 44 on 2 host devices; the second sweep (compiled)
    gives simulations per hour of wall time;
 5. measurements 1 and 2 in this tree with ``Numerics(optimise=False)`` (the stepping
@@ -42,6 +42,8 @@ COMPILE_LOG = re.compile(r"Finished (tracing|jaxpr to MLIR module conversion|XLA
                          r"(?: for jit)? in ([0-9.e-]+) sec")
 QUICK_KINDS = ("fresh-quick", "step-quick")  # this tree with Numerics(optimise=False)
 AFTER_KINDS = QUICK_KINDS + ("sweep-adaptive",)  # measured in this tree only
+#: the sweep of measurement 4: SWEEP_SIDE beta x SWEEP_SIDE widths (64 members: 4 chunks of 8 per device)
+SWEEP_SIDE = 8
 PHASES = {"tracing": "trace", "jaxpr to MLIR module conversion": "lower", "XLA compilation": "compile"}
 
 
@@ -121,7 +123,7 @@ def _child_step(optimise=True):
 
 
 def _child_sweep(out_dir, adaptive=False):
-    """Measurement 4: two identical sweeps of 16 members on 2 host devices; wall seconds of each
+    """Measurement 4: two identical sweeps of SWEEP_SIDE^2 members on 2 host devices; wall seconds of each
     (adaptive: error-controlled steps, rtol = atol = 1e-6, benchmarks/adaptive_sweep.py's setting)."""
     import jax
 
@@ -134,7 +136,7 @@ def _child_sweep(out_dir, adaptive=False):
     import jaxves
     from jaxves import pulses, sweep
 
-    grid = dict(beta=np.linspace(0.8, 4.0, 4), width=np.linspace(2.0, 30.0, 4))
+    grid = dict(beta=np.linspace(0.8, 4.0, SWEEP_SIDE), width=np.linspace(2.0, 30.0, SWEEP_SIDE))
     numerics = (jaxves.Numerics(n=24, dt=0.5, rtol=1e-6, atol=1e-6, max_steps=20_000) if adaptive
                 else jaxves.Numerics(n=24, dt=0.05))
     physics = jaxves.Physics(nu=0.9, chi=0.01, sigma_r=0.1)
@@ -144,8 +146,9 @@ def _child_sweep(out_dir, adaptive=False):
         data = sweep.run_sweep(physics, lambda width: pulses.unipolar(float(width)), grid, 44.0, numerics,
                                os.path.join(out_dir, f"sweep{k}.nc"), resume=False)
         walls.append(time.perf_counter() - w0)
-    return dict(members=16, devices=len(jax.devices()), first_wall=walls[0], second_wall=walls[1],
-                sims_per_hour=3600 * 16 / walls[1], final_aspect_ratio=np.asarray(data["final_aspect_ratio"]).ravel().tolist())
+    members = SWEEP_SIDE**2
+    return dict(members=members, devices=len(jax.devices()), first_wall=walls[0], second_wall=walls[1],
+                sims_per_hour=3600 * members / walls[1], final_aspect_ratio=np.asarray(data["final_aspect_ratio"]).ravel().tolist())
 
 
 def child(kind, out_dir):
@@ -269,7 +272,7 @@ def report(results, before, command):
         ca, ra = a["stages"][stage]
         rows.append([stage, f"{1e3 * rb:.3f}", f"{1e3 * ra:.3f}", f"{cb:.2f}", f"{ca:.2f}"])
     lines += table(rows)
-    lines += ["", "## 4. Sweep: 16 UP members, n = 24, dt = 0.05, t_end = 44, 2 host devices", ""]
+    lines += ["", f"## 4. Sweep: {SWEEP_SIDE**2} UP members, n = 24, dt = 0.05, t_end = 44, 2 host devices", ""]
     rows = [["", "before", "after", "after / before"],
             ["first sweep wall s (compile + run)", f"{wb['first_wall']:.1f}", f"{wa['first_wall']:.1f}",
              f"{wa['first_wall'] / wb['first_wall']:.2f}"],
@@ -279,7 +282,7 @@ def report(results, before, command):
              f"{wa['sims_per_hour'] / wb['sims_per_hour']:.2f}"]]
     lines += table(rows)
     diff = max(abs(x - y) for x, y in zip(wa["final_aspect_ratio"], wb["final_aspect_ratio"]))
-    lines += ["", f"Largest difference of the 16 members' final aspect ratios, after against before: {diff:.1e}."]
+    lines += ["", f"Largest difference of the {SWEEP_SIDE**2} members' final aspect ratios, after against before: {diff:.1e}."]
     wq = best(a["sweep-adaptive"], "second_wall")
     diff = max(abs(x - y) for x, y in zip(wq["final_aspect_ratio"], wa["final_aspect_ratio"]))
     lines += ["", "The same sweep in this tree with error-controlled steps (rtol = atol = 1e-6, largest step 0.5; "
