@@ -17,13 +17,14 @@
 
 The JAX programs are compiled as jaxves compiles its step (jaxves.compilation.options(False): 512-bit
 vectors on a CPU with AVX-512). Single-threaded: OPENBLAS_NUM_THREADS=1, XLA's CPU kernels on one
-thread, the process pinned to one core (--no-pin: not pinned). Times are medians over interleaved
-rounds, process CPU time and wall time.
+thread, the process pinned to one core (--no-pin: not pinned); glibc's malloc keeps freed memory
+(``MALLOC_KEPT``). Times are medians over interleaved rounds, process CPU time and wall time.
 
     python benchmarks/numpy_step.py              # n = 16, 32, 64 -> benchmarks/results/numpy_step.md/.json
 """
 from __future__ import annotations
 
+import ctypes
 import os
 import sys
 
@@ -34,6 +35,16 @@ PINNED = None
 if "--no-pin" not in sys.argv and hasattr(os, "sched_setaffinity"):
     PINNED = min(os.sched_getaffinity(0))
     os.sched_setaffinity(0, {PINNED})
+
+# glibc's malloc keeps freed memory for reuse (no trimming of the heap, no mmap for large blocks): without it,
+# numpy's large temporaries page-fault on every call (n = 64: ~1600 minor faults and ~2 ms of system time in
+# each kernel evaluation of ~6 ms), depending on the heap's history
+MALLOC_KEPT = False
+try:
+    _libc = ctypes.CDLL("libc.so.6")
+    MALLOC_KEPT = bool(_libc.mallopt(-3, 1 << 25) and _libc.mallopt(-1, 1 << 30))  # M_MMAP_ and M_TRIM_THRESHOLD
+except (OSError, AttributeError):
+    pass
 
 import jax  # noqa: E402
 
@@ -56,8 +67,8 @@ import scipy.linalg  # noqa: E402
 import scipy.special as sp  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import compilation, integrate, presets, quadrature  # noqa: E402
-from jaxves.geometry import Shape, equal_arclength_angles  # noqa: E402
+from jaxves import compilation, integrate, membrane, presets, quadrature  # noqa: E402
+from jaxves import geometry as jaxves_geometry  # noqa: E402
 from jaxves.integrate import (RESOLUTION_LIMIT, STATUS_AREA, STATUS_CROSSING, STATUS_NAN, STATUS_OK,  # noqa: E402
                               STATUS_RESOLUTION, STATUS_VOLUME)
 
@@ -222,9 +233,9 @@ class Grid:
         self.alpha = np.pi * self.k / n
         self.pole = np.isin(self.k, (0, n))
         eye, series = np.eye(n + 1), np.where(self.pole, 0.5 / n, 1.0 / n)
+        extension = {odd: np.hstack([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]]) for odd in (False, True)}
         # coefficients[odd] @ f: the c_k of f(alpha) = Re sum_k c_k exp(i k alpha) (rfft of the 2n-point extension)
-        self.coefficients = {odd: (np.fft.rfft(np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1),
-                                               axis=1) * series).T for odd in (False, True)}
+        self.coefficients = {odd: (np.fft.rfft(ext, axis=1) * series).T for odd, ext in extension.items()}
         self.d1 = {odd: self.matrix(self.alpha, odd, 1) for odd in (False, True)}
         self.d2 = {odd: self.matrix(self.alpha, odd, 2) for odd in (False, True)}
         # int_0^pi f d alpha of an odd f (the integrands r s', r^2 z' of area and volume) from its sine modes
@@ -353,7 +364,8 @@ def membrane_force_jacobian(grid, x, chi, zeta):
     exact by the chain rule along the 2(n+1) coordinate directions (jaxves: forward-mode AD)."""
     n1 = x.size // 2
     eye = np.eye(2 * n1)
-    (bend_r, bend_z), (pull_r, pull_z) = membrane_forces(grid, Dual(x[:n1], eye[:n1]), Dual(x[n1:], eye[n1:]), chi, zeta)
+    r, z = Dual(x[:n1], eye[:n1]), Dual(x[n1:], eye[n1:])  # dr_i/dx_j = delta_ij, dz_i/dx_j = delta_(i+n+1)j
+    (bend_r, bend_z), (pull_r, pull_z) = membrane_forces(grid, r, z, chi, zeta)
     return (np.concatenate([bend_r.value, bend_z.value]),
             np.concatenate([(bend_r + pull_r).tangent, (bend_z + pull_z).tangent]))
 
@@ -374,12 +386,12 @@ def divergence_matrix(grid, geo):
 
 
 def uneven_spacing(grid, r, z):
-    """max / min of the node spacing s' - 1."""
+    """max s' / min s' - 1 over the nodes: the spacing unevenness that triggers the relabelling."""
     speed = np.sqrt((grid.d1[True] @ r) ** 2 + (grid.d1[False] @ z) ** 2)
     return float(np.max(speed) / np.min(speed) - 1.0)
 
 
-def equal_arclength_angles_np(grid, r, z, newton_steps=8):
+def equal_arclength_angles(grid, r, z, newton_steps=8):
     """The angles at which the arclength of the curve is j L / n: Newton on s(alpha), as
     jaxves.geometry.equal_arclength_angles."""
     speed = np.sqrt((grid.d1[True] @ r) ** 2 + (grid.d1[False] @ z) ** 2)
@@ -389,7 +401,7 @@ def equal_arclength_angles_np(grid, r, z, newton_steps=8):
         return np.real(c[0]) * a + np.real(((np.exp(1j * k * a[:, None]) - 1.0) / (1j * k)) @ c[1:])
 
     target = arclength(np.array([np.pi])) * grid.alpha / np.pi
-    angles = grid.alpha
+    angles = grid.alpha.copy()
     for _ in range(newton_steps):
         angles = np.clip(angles - (arclength(angles) - target) / (grid.matrix(angles, False) @ speed), 0.0, np.pi)
     angles[[0, -1]] = 0.0, np.pi
@@ -494,7 +506,7 @@ class NumpyStep:
         new = np.stack([r, z, phi, zeta, np.zeros(n1)])  # r, z, phi_m, tension, ln(N/N0) (no poration)
         old = np.stack([state["r"], state["z"], state["phi"], state["log_pores"]])
         if uneven_spacing(grid, r, z) > self.numerics.reparametrize_threshold:
-            angles = equal_arclength_angles_np(grid, r, z)
+            angles = equal_arclength_angles(grid, r, z)
             new, old = relabelled(grid, new, angles), relabelled(grid, old, angles)
         status = self.status(state, new)
         running = state["status"] == STATUS_OK and dt > 0
@@ -620,8 +632,8 @@ def operator_agreement(n, q, rule, shape, ref):
 
 def step_agreement(n, grid, np_new, ref_new, mirror_new, relabelled_by_jaxves, new_fields):
     """The numpy step's new state against jaxves's (fails above STEP_TOL or on a different status; a different
-    relabelling decision moves the nodes far more than that), the mirror path's against the general path's, and the numpy relabelling forced on the new shape
-    against jaxves's (fails above RELABEL_TOL)."""
+    relabelling decision would move the nodes far more), jaxves's mirror path against its general path, and the
+    numpy relabelling forced on the new fields against jaxves's (fails above RELABEL_TOL)."""
     ref = as_numpy(ref_new)
     agree = dict(fields=relative_differences(np_new, ref, STEP_FIELDS),
                  other_fields=relative_differences(np_new, ref, ("r_prev", "z_prev", "phi_prev", "t", "dt_prev",
@@ -633,22 +645,31 @@ def step_agreement(n, grid, np_new, ref_new, mirror_new, relabelled_by_jaxves, n
     if not worst < STEP_TOL or agree["status"][0] != agree["status"][1]:
         raise SystemExit(f"n={n}: the numpy step differs from jaxves's: {worst:.2e} relative (tolerance {STEP_TOL:g}), "
                          f"status {agree['status']}")
-    angles = equal_arclength_angles(Shape(jnp.asarray(new_fields[0]), jnp.asarray(new_fields[1])))
+    angles = jaxves_geometry.equal_arclength_angles(jaxves_geometry.Shape(*(jnp.asarray(x) for x in new_fields[:2])))
     jax_rows = np.asarray(integrate.relabel_fields(jnp.asarray(new_fields), angles))
-    np_rows = relabelled(grid, new_fields, equal_arclength_angles_np(grid, new_fields[0], new_fields[1]))
+    np_rows = relabelled(grid, new_fields, equal_arclength_angles(grid, new_fields[0], new_fields[1]))
     agree["relabel_forced"] = float(np.max(np.abs(np_rows - jax_rows)) / np.max(np.abs(jax_rows)))
     if not agree["relabel_forced"] < RELABEL_TOL:
         raise SystemExit(f"n={n}: numpy relabelling differs from jaxves's by {agree['relabel_forced']:.2e} relative")
     return agree
 
 
-def measure(n, repeats):
-    """Agreement and timings at resolution n."""
-    rule = quadrature.rule(n)
+def jacobian_agreement(n, grid, chi, state):
+    """max |J_numpy - J_jaxves| / max |J_jaxves| of d/dx (bending + tension force) at the state's shape and tension,
+    J_jaxves by jax.jacfwd of jaxves.membrane.membrane_force_flat; fails above STEP_TOL."""
+    x, zeta = np.concatenate([state["r"], state["z"]]), state["zeta"]
+    ref = np.asarray(jax.jit(jax.jacfwd(lambda x: membrane.membrane_force_flat(x, chi, jnp.asarray(zeta))))(x))
+    rel = float(np.max(np.abs(membrane_force_jacobian(grid, x, chi, zeta)[1] - ref)) / np.max(np.abs(ref)))
+    if not rel < STEP_TOL:
+        raise SystemExit(f"n={n}: the numpy Jacobian differs from jaxves's by {rel:.2e} relative")
+    return dict(rel=rel, max_entry=float(np.max(np.abs(ref))))
+
+
+def operator_case(n, rule, shape):
+    """The operator-level comparison at resolution n: (functions to time, agreement and compile results)."""
     q = quadrature_arrays(rule)
-    shape = jaxves.stress_free_shape(0.9, "prolate", n=n)
+    r_nodes, z_nodes = np.asarray(shape.r), np.asarray(shape.z)
     ops, kernels_compile = compiled(lambda s: quadrature.layer_operators(rule, s), shape)
-    agree = operator_agreement(n, q, rule, shape, ops(shape))
     size = 3 * (n + 1)  # electric (implicit charging) and tension-constrained Stokes systems
     rng = np.random.default_rng(n)
     systems = [(np.eye(size) + rng.standard_normal((size, size)) / (3.0 * np.sqrt(size)), rng.standard_normal(size))
@@ -659,8 +680,19 @@ def measure(n, repeats):
 
     jsys = [tuple(jnp.asarray(x) for x in ab) for ab in systems]
     solves, _ = compiled(lambda s: [jnp.linalg.solve(a, b) for a, b in s], jsys)
-    solve_err = max(float(np.max(np.abs(np.asarray(x) - y))) for x, y in zip(solves(jsys), np_solves()))
+    fns = {"numpy kernels": lambda: numpy_operators(q, r_nodes, z_nodes),
+           "jax kernels": lambda: jax.block_until_ready(ops(shape)),
+           "numpy solves": np_solves,
+           "jax solves": lambda: jax.block_until_ready(solves(jsys))}
+    return fns, dict(pairs=int((n + 1) * rule.alpha.size), quadrature_points=int(rule.alpha.size), system_size=size,
+                     agreement=operator_agreement(n, q, rule, shape, ops(shape)), kernels_compile_s=kernels_compile,
+                     solve_max_difference=max(float(np.max(np.abs(np.asarray(x) - y)))
+                                              for x, y in zip(solves(jsys), np_solves())))
 
+
+def step_case(n, rule, shape):
+    """The whole-step comparison at resolution n: (functions to time, the numpy step and its arguments, agreement and
+    compile results). The input: the state after PREP_STEPS jaxves steps from ``shape``."""
     physics = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), presets.get(PRESET).make_physics())
     numerics = {sym: jaxves.Numerics(n=n, dt=DT, symmetry=sym) for sym in ("none", "mirror")}
     steppers = {sym: integrate.make_step(physics, numerics[sym], rule) for sym in numerics}
@@ -673,66 +705,85 @@ def measure(n, repeats):
         state = programs["none"](steppers["none"], state, dt, level)[0]
     ref_new, ref_fields = programs["none"](steppers["none"], state, dt, level)
     mirror_new = programs["mirror"](steppers["mirror"], state, dt, level)[0]
-    np_step = NumpyStep(physics, numerics["none"], rule)
-    np_state = as_numpy(state)
+    np_step, np_state = NumpyStep(physics, numerics["none"], rule), as_numpy(state)
     np_new = np_step(np_state, DT, LEVEL)
-    new_fields = np.stack([np_new[name] for name in ("r", "z", "phi", "zeta")])
-    step_agree = step_agreement(n, np_step.grid, np_new, ref_new, mirror_new, ref_fields.relabelled, new_fields)
-    step_agree["omega"] = DT / float(np_state["dt_prev"])
+    new_fields = np.stack([np_new[name] for name in STEP_FIELDS])
+    agree = step_agreement(n, np_step.grid, np_new, ref_new, mirror_new, ref_fields.relabelled, new_fields)
+    agree.update(omega=DT / float(np_state["dt_prev"]),
+                 jacobian=jacobian_agreement(n, np_step.grid, np_step.chi, np_state))
 
     def jax_step(sym):
         return lambda: jax.block_until_ready(programs[sym](steppers[sym], state, dt, level))
 
-    times = median_times({"numpy kernels": lambda: numpy_operators(q, np.asarray(shape.r), np.asarray(shape.z)),
-                          "jax kernels": lambda: jax.block_until_ready(ops(shape)),
-                          "numpy solves": np_solves,
-                          "jax solves": lambda: jax.block_until_ready(solves(jsys)),
-                          "numpy step": lambda: np_step(np_state, DT, LEVEL),
-                          "jax general step": jax_step("none"),
-                          "jax mirror step": jax_step("mirror"),
-                          "numpy relabelling": lambda: relabelled(np_step.grid, new_fields, equal_arclength_angles_np(
-                              np_step.grid, new_fields[0], new_fields[1]))}, repeats)
-    stages = stage_times(np_step, (np_state, DT, LEVEL), repeats)
+    def np_relabelling():
+        return relabelled(np_step.grid, new_fields, equal_arclength_angles(np_step.grid, new_fields[0], new_fields[1]))
+
+    fns = {"numpy step": lambda: np_step(np_state, DT, LEVEL), "jax general step": jax_step("none"),
+           "jax mirror step": jax_step("mirror"), "numpy relabelling": np_relabelling}
+    return fns, (np_step, (np_state, DT, LEVEL)), dict(step_agreement=agree, step_compile_s=step_compile["none"],
+                                                         mirror_step_compile_s=step_compile["mirror"])
+
+
+def measure(n, repeats):
+    """Agreement and timings at resolution n (the operator-level and whole-step functions timed in the same rounds)."""
+    rule = quadrature.rule(n)
+    shape = jaxves.stress_free_shape(0.9, "prolate", n=n)
+    operator_fns, results = operator_case(n, rule, shape)
+    step_fns, (np_step, args), step_results = step_case(n, rule, shape)
+    results.update(step_results)
+    times = median_times({**operator_fns, **step_fns}, repeats)
     for key, t in times.items():
         print(f"n={n:3d} {key:<18} {1e3 * t['cpu']:8.3f} ms CPU {1e3 * t['wall']:8.3f} ms wall", flush=True)
-    return dict(pairs=int((n + 1) * rule.alpha.size), quadrature_points=int(rule.alpha.size), system_size=size,
-                agreement=agree, solve_max_difference=solve_err, step_agreement=step_agree, stages=stages,
-                kernels_compile_s=kernels_compile, step_compile_s=step_compile["none"],
-                mirror_step_compile_s=step_compile["mirror"], **times)
+    return dict(results, stages=stage_times(np_step, args, repeats), **times)
 
 
-def report(results, command, stamp):
-    """The results tables (markdown lines)."""
-    ms = lambda r, key, kind="cpu": 1e3 * r[key][kind]  # noqa: E731
+def ms(r, key, kind="cpu"):
+    """Milliseconds of the timed function ``key`` in one n's results."""
+    return 1e3 * r[key][kind]
+
+
+def report_header(results, command, stamp):
+    """Title, set-up and method (markdown lines)."""
+    return [f"# One time step: numpy/scipy against jaxves's jitted JAX ({stamp})", "",
+            f"Command: `{command}` on {platform.node()} ({os.cpu_count()} cores, "
+            f"{platform.processor() or platform.machine()}), jax {jax.__version__}, numpy {np.__version__}, "
+            f"scipy {scipy.__version__}, CPU backend, float64, OPENBLAS_NUM_THREADS=1, "
+            f"XLA_FLAGS='{os.environ.get('XLA_FLAGS', '')}', "
+            + (f"process pinned to core {PINNED} (os.sched_setaffinity; --no-pin: not)." if PINNED is not None
+               else "process not pinned to one core (XLA's runtime may use a second thread).")
+            + " Every JAX program is compiled as jaxves compiles its step: jax.jit with compiler_options = "
+            f"jaxves.compilation.options(False) = {compilation.options(False)} on this CPU. "
+            + ("glibc's malloc keeps freed memory (mallopt: no heap trimming, no mmap below 32 MiB), so that numpy's "
+               "large temporaries do not page-fault on every call (without it ~1600 minor faults and ~2 ms of "
+               "system time per kernel evaluation at n = 64, varying with the heap's history)."
+               if MALLOC_KEPT else "glibc's mallopt not available: malloc as the system sets it."), "",
+            "Median of repeated rounds (each round calls every timed function twice, timing the second call, so "
+            "that numpy and JAX see the same load on this shared machine), process CPU time (wall time in the "
+            "second table of each section); ratio = numpy / jax. The JAX times are one call of a compiled program "
+            "each, its dispatch included (jaxves runs its steps in chunks of a lax.scan)."]
+
+
+def step_section(results):
+    """The whole step: times, agreement and the numpy step's stages (markdown lines)."""
     first = next(iter(results.values()))
-    lines = [f"# One time step: numpy/scipy against jaxves's jitted JAX ({stamp})", "",
-             f"Command: `{command}` on {platform.node()} ({os.cpu_count()} cores, "
-             f"{platform.processor() or platform.machine()}), jax {jax.__version__}, numpy {np.__version__}, "
-             f"scipy {scipy.__version__}, CPU backend, float64, OPENBLAS_NUM_THREADS=1, "
-             f"XLA_FLAGS='{os.environ.get('XLA_FLAGS', '')}', "
-             + (f"process pinned to core {PINNED} (os.sched_setaffinity; --no-pin: not)." if PINNED is not None
-                else "process not pinned to one core (XLA's runtime may use a second thread).")
-             + f" Every JAX program is compiled as jaxves compiles its step: jax.jit with compiler_options = "
-             f"jaxves.compilation.options(False) = {compilation.options(False)} on this CPU.", "",
-             "Median of repeated rounds (each round calls every timed function twice, timing the second call, so "
-             "that numpy and JAX see the same load on this shared machine), process CPU time (wall time in the "
-             "second table of each section); ratio = numpy / jax. The JAX times are one call of the compiled "
-             "program each, its dispatch included (jaxves runs its steps in chunks of a lax.scan).", "",
-             "## The whole step", "",
-             f"**numpy step**: `NumpyStep`, jaxves.integrate.Stepper's step written in numpy/scipy on the general path "
-             f"(no mirror symmetry), lam = 1, no poration, resolved field, SBDF2, field on (level {LEVEL}), "
-             f"dt = {DT}: extrapolation and spectral geometry (differentiation matrices from numpy's FFT), the ring "
-             "kernels and the three dense operators of the section below, the electric system coupled with the "
-             "implicit charging (scipy LU, 3(n+1)), the Maxwell tractions, the bending force and the Jacobian of "
-             "bending plus tension force (analytic: the chain rule in forward mode by hand, `Dual`, along all "
-             "2(n+1) coordinate directions at once; exact to round-off, as jaxves's forward-mode AD), the tension and "
-             "divergence matrices, the tension-constrained Stokes system (scipy LU, 3(n+1)), the relabelling test "
-             "(spacing unevenness), the area, volume, crossing and finiteness checks and the new state. "
-             f"**jaxves general / mirror**: jaxves.integrate.make_step(physics, Numerics(n, dt={DT}, symmetry="
-             "'none' / 'mirror')), jitted; the mirror path is what jaxves takes for these symmetric cases "
-             "(symmetry 'auto'). Input of all three: the jaxves state after "
-             f"{PREP_STEPS} steps of the {PRESET} preset from the stress-free nu = 0.9 prolate shape (SBDF1, then "
-             f"SBDF2 with omega = {first['step_agreement']['omega']:g}; a charging membrane)."]
+    relabels = "" if any(r["step_agreement"]["relabelled"] for r in results.values()) else ": not in these steps"
+    lines = ["", "## The whole step", "",
+             "**numpy step**: `NumpyStep`, jaxves.integrate.Stepper's step in numpy/scipy on the general path (no "
+             f"mirror symmetry), lam = 1, no poration, resolved field, SBDF2, field on (level {LEVEL}), dt = {DT}: "
+             "extrapolation and spectral geometry (differentiation matrices from numpy's FFT), the ring kernels and "
+             "the three dense operators of the section below, the electric system coupled with the implicit "
+             "charging (scipy LU, 3(n+1)), the Maxwell tractions, the bending force and the Jacobian of bending "
+             "plus tension force, the tension and divergence matrices, the tension-constrained Stokes system "
+             "(scipy LU, 3(n+1)), the relabelling test (spacing unevenness), the area, volume, axis-crossing and "
+             "finiteness checks, and the new state. **The Jacobian** is analytic: the chain rule in forward mode, "
+             "by hand (`Dual`: every node field carries its derivatives along all 2(n+1) coordinate directions), "
+             "exact to round-off like jaxves's forward-mode AD ('Jacobian' below: against jax.jacfwd at the input "
+             "state). **jaxves general / mirror**: jaxves.integrate.make_step(physics, Numerics(n, "
+             f"dt={DT}, symmetry='none' / 'mirror')), jitted, the stepper an argument of the program as in jaxves's "
+             "stepping programs; the mirror path is what jaxves takes for these symmetric cases (symmetry 'auto'). "
+             f"Input of all three: the jaxves state after {PREP_STEPS} steps of the {PRESET} preset from the "
+             "stress-free nu = 0.9 prolate shape (SBDF1, then SBDF2; the compared step has omega = "
+             f"{first['step_agreement']['omega']:g}, a charging membrane)."]
     header = ("| n | numpy step (ms) | jaxves general (ms) | ratio | jaxves mirror (ms) | ratio "
               "| jaxves general / mirror |")
     for kind in ("cpu", "wall"):
@@ -741,54 +792,72 @@ def report(results, command, stamp):
             num, gen, mir = (ms(r, k, kind) for k in ("numpy step", "jax general step", "jax mirror step"))
             lines.append(f"| {n} | {num:.3f} | {gen:.3f} | {num / gen:.2f} | {mir:.3f} | {num / mir:.2f} "
                          f"| {gen / mir:.2f} |")
-    lines += ["", "Agreement of the new state (r, z, phi_m, tension zeta): max |numpy - jaxves general| (and that over "
-              f"max |jaxves|; required < {STEP_TOL:g} relative, see below); the status codes agree; r_prev, z_prev, "
-              "phi_prev, t, dt_prev and peak_resolution are compared too (largest relative difference listed). "
-              "'mirror vs general': jaxves's two paths against each other, largest relative difference over the four "
-              "fields. Relabelling: the spacing unevenness max/min s' - 1 of the new shape (the step relabels above "
-              f"{jaxves.Numerics().reparametrize_threshold}); 'forced relabelling': the numpy relabelling "
-              "(equal-arclength Newton angles and spectral interpolation) of the numpy step's new fields against "
-              f"jaxves's equal_arclength_angles + relabel_fields, relative (required < {RELABEL_TOL:g}).", "",
-              "| n | r | z | phi_m | zeta | other fields | mirror vs general | unevenness | relabelled | "
-              "forced relabelling |", "|---" * 10 + "|"]
+    lines += ["", "Agreement of the new state: max |numpy - jaxves general| of r, z, phi_m and the tension zeta, and "
+              f"in brackets that over max |jaxves| (required < {STEP_TOL:g}); the status codes agree; 'other': the "
+              "largest relative difference of r_prev, z_prev, phi_prev, t, dt_prev and peak_resolution; 'mirror vs "
+              "general': jaxves's two paths against each other, the largest relative difference of the four fields; "
+              "'Jacobian': max |J_numpy - J_jaxves| / max |J_jaxves|. Relabelling: the spacing unevenness max/min "
+              f"s' - 1 of the new shape (the step relabels above {jaxves.Numerics().reparametrize_threshold}"
+              f"{relabels}); 'forced relabelling': the numpy relabelling (equal-arclength Newton angles, spectral "
+              "interpolation) of the numpy step's new fields against jaxves's equal_arclength_angles + "
+              f"relabel_fields, relative (required < {RELABEL_TOL:g}).", "",
+              f"Why {STEP_TOL:g}: both sides do the same arithmetic in different orders, and the operators' pole rows "
+              "amplify round-off in the interpolated source geometry (the operator agreement below: up to ~5e-11 of "
+              "D's largest entry where each side interpolates its own sources); that reaches phi_m through the "
+              "electric solve (phi_m is still small after these steps, so relative to its maximum it shows most). "
+              "jaxves's own mirror and general paths differ by as much or more. The tolerance sits above these "
+              "round-off figures with a margin, and far below what a wrong term or an inexact Jacobian would give.", "",
+              "| n | r | z | phi_m | zeta | other | mirror vs general | Jacobian | unevenness | relabelled "
+              "| forced relabelling |", "|---" * 11 + "|"]
     for n, r in results.items():
         a = r["step_agreement"]
         cells = [f"{a['fields'][k]['max_abs']:.1e} ({a['fields'][k]['rel']:.1e})" for k in STEP_FIELDS]
         other = max(d["rel"] for d in a["other_fields"].values())
         mirror = max(d["rel"] for d in a["mirror_vs_general"].values())
-        lines.append(f"| {n} | " + " | ".join(cells) + f" | {other:.1e} | {mirror:.1e} | {a['unevenness']:.4f} | "
-                     f"{'yes' if a['relabelled'] else 'no'} | {a['relabel_forced']:.1e} |")
-    lines += ["", "The numpy step by stage (median CPU ms of each stage over instrumented calls, and its share of "
-              "their sum); 'relabelling' is the equal-arclength relabelling that the step runs only when the "
-              "spacing is uneven (not in this step; timed alone, forced on the new state); for reference, jaxves's "
-              "jitted layer_operators ('jax kernels' of the section below) and the rest of its general step (its "
-              "whole step minus those).", "",
-              "| stage | " + " | ".join(f"n={n} (ms) | share" for n in results) + " |",
-              "|---" * (1 + 2 * len(results)) + "|"]
+        lines.append(f"| {n} | " + " | ".join(cells) + f" | {other:.1e} | {mirror:.1e} | {a['jacobian']['rel']:.1e} "
+                     f"| {a['unevenness']:.4f} | {'yes' if a['relabelled'] else 'no'} | {a['relabel_forced']:.1e} |")
+    return lines + stage_table(results)
+
+
+def stage_table(results):
+    """The numpy step's time by stage, with jaxves's kernels and the rest of its step (markdown lines)."""
+    def stage_sum(r, skip=()):
+        return 1e3 * sum(t["cpu"] for stage, t in r["stages"].items() if stage not in skip)
+
+    lines = ["", "The numpy step by stage: median CPU ms of each stage over instrumented calls, and its share of their "
+             "sum. Below: 'numpy relabelling', the equal-arclength relabelling that the step runs only where the "
+             "spacing is uneven (timed alone, forced on the new fields; whether these steps ran it: 'relabelled' "
+             "above); for comparison, jaxves's jitted layer_operators ('jax kernels' of the section below) and the "
+             "rest of its general step (its whole step minus those), against numpy's kernels stage and the rest of "
+             "its stages.", "",
+             "| stage | " + " | ".join(f"n={n} (ms) | share" for n in results) + " |",
+             "|---" * (1 + 2 * len(results)) + "|"]
     for stage in NumpyStep.STAGES:
-        cells = []
-        for r in results.values():
-            total = sum(t["cpu"] for t in r["stages"].values())
-            cells.append(f"{1e3 * r['stages'][stage]['cpu']:.3f} | {100 * r['stages'][stage]['cpu'] / total:.0f} %")
-        lines.append(f"| {stage} | " + " | ".join(cells) + " |")
-    rows = (("sum of the stages", lambda r: 1e3 * sum(t["cpu"] for t in r["stages"].values())),
+        lines.append(f"| {stage} | " + " | ".join(
+            f"{1e3 * r['stages'][stage]['cpu']:.3f} | {100 * 1e3 * r['stages'][stage]['cpu'] / stage_sum(r):.0f} %"
+            for r in results.values()) + " |")
+    rows = (("sum of the stages", stage_sum),
             ("numpy step, uninstrumented", lambda r: ms(r, "numpy step")),
-            ("numpy relabelling (when needed)", lambda r: ms(r, "numpy relabelling")),
+            ("numpy relabelling (where needed)", lambda r: ms(r, "numpy relabelling")),
+            ("numpy: the stages other than kernels", lambda r: stage_sum(r, ("kernels",))),
             ("jaxves: kernels (jit(layer_operators))", lambda r: ms(r, "jax kernels")),
-            ("jaxves: rest of the general step", lambda r: ms(r, "jax general step") - ms(r, "jax kernels")),
-            ("numpy: rest of the step (sum minus kernels)",
-             lambda r: 1e3 * sum(t["cpu"] for s, t in r["stages"].items() if s != "kernels")))
+            ("jaxves: the rest of its general step", lambda r: ms(r, "jax general step") - ms(r, "jax kernels")))
     for name, value in rows:
         lines.append(f"| {name} | " + " | ".join(f"{value(r):.3f} | " for r in results.values()) + " |")
-    lines += ["", "## One step's operator work", "",
-              "**What the numpy side covers**: the ring kernels (Laplace S, D, Stokes single layer) at every "
-              "(node, quadrature point) pair from the closed forms in scipy.special.ellipkm1/ellipk/ellipe "
-              "(power series in m for m < 0.05), their assembly into the three dense matrices on node values "
-              "(the quadrature rule and log correction of jaxves.quadrature.rule(n), full targets, no mirror), and "
-              "the step's two dense solves of size 3(n+1) (scipy.linalg.lu_factor + lu_solve, check_finite=False, "
-              "on random well-conditioned matrices I + N(0,1)/(3 sqrt(size)) of that size), on the stress-free "
-              "nu = 0.9 prolate shape. The JAX side is the same work: jit(layer_operators) and jit of two "
-              "jnp.linalg.solve; the last column is jaxves's whole general step of the section above.",]
+    return lines
+
+
+def operator_section(results):
+    """The operator-level comparison: times, compile, agreement (markdown lines)."""
+    lines = ["", "## One step's operator work", "",
+             "**What the numpy side covers**: the ring kernels (Laplace S, D, Stokes single layer) at every "
+             "(node, quadrature point) pair from the closed forms in scipy.special.ellipkm1/ellipk/ellipe "
+             "(power series in m for m < 0.05), their assembly into the three dense matrices on node values "
+             "(the quadrature rule and log correction of jaxves.quadrature.rule(n), full targets, no mirror), and "
+             "the step's two dense solves of size 3(n+1) (scipy.linalg.lu_factor + lu_solve, check_finite=False, "
+             "on random well-conditioned matrices I + N(0,1)/(3 sqrt(size)) of that size), on the stress-free "
+             "nu = 0.9 prolate shape. The JAX side is the same work: jit(layer_operators) and jit of two "
+             "jnp.linalg.solve; the last column is jaxves's whole general step of the section above."]
     header = ("| n | pairs | numpy kernels (ms) | jax kernels (ms) | ratio | numpy solves (ms) | jax solves (ms) | ratio "
               "| numpy sum (ms) | jax sum (ms) | ratio | jaxves full step (ms) |")
     for kind in ("cpu", "wall"):
@@ -804,8 +873,8 @@ def report(results, command, stamp):
         c, s, m = r["kernels_compile_s"], r["step_compile_s"], r["mirror_step_compile_s"]
         lines.append(f"| {n} | {c['cpu']:.2f} / {c['wall']:.2f} | {s['cpu']:.2f} / {s['wall']:.2f} "
                      f"| {m['cpu']:.2f} / {m['wall']:.2f} |")
-    lines += ["", "Agreement with jaxves.quadrature.layer_operators (float64, jitted as above): max |numpy - jaxves| / "
-              f"max |jaxves| per matrix, each side interpolating its own source geometry from the nodes (required < "
+    lines += ["", "Agreement with jaxves.quadrature.layer_operators (float64, compiled as above): max |numpy - jaxves| "
+              "/ max |jaxves| per matrix, each side interpolating its own source geometry from the nodes (required < "
               f"{OWN_SOURCES_TOL:g}), with the (row, column) of the largest difference; 'same sources': jaxves's "
               "layer_operators given numpy's source geometry (quadrature.Sources), i.e. the kernels and assembly "
               f"alone (required < {TOL:g}). The difference between the two is round-off in the interpolated source "
@@ -821,8 +890,14 @@ def report(results, command, stamp):
         a = r["agreement"]
         lines.append(f"| {n} | " + " | ".join(f"{a[k]['rel']:.1e} at {tuple(a[k]['argmax'])}" for k in OPERATORS)
                      + " | " + ", ".join(f"{a[k]['rel_same_sources']:.1e}" for k in OPERATORS) + " | "
-                     + ", ".join(f"{a[k]['max_entry']:.3g}" for k in OPERATORS) + f" | {r['solve_max_difference']:.1e} |")
+                     + ", ".join(f"{a[k]['max_entry']:.3g}" for k in OPERATORS)
+                     + f" | {r['solve_max_difference']:.1e} |")
     return lines
+
+
+def report(results, command, stamp):
+    """The results (markdown lines)."""
+    return report_header(results, command, stamp) + step_section(results) + operator_section(results)
 
 
 def main(argv=None):
