@@ -39,7 +39,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import jaxves  # noqa: E402
-from jaxves import electric, integrate, membrane, quadrature, runtime, stokes  # noqa: E402
+from jaxves import compilation, electric, integrate, membrane, quadrature, runtime, stokes  # noqa: E402
 from jaxves.geometry import (aspect_ratio, area, bending_energy, equal_arclength_angles, evaluate_shape,  # noqa: E402
                              geometry, pole_to_pole_ratio, volume, with_resolution)
 
@@ -48,9 +48,10 @@ STAGES = ("geometry", "kernels", "electric", "traction", "jacobian", "stokes sol
 
 
 def timed(fn, *args, repeats):
-    """(compile CPU seconds, median run CPU seconds) of jit(fn)(*args)."""
+    """(compile CPU seconds, median run CPU seconds) of jit(fn)(*args), compiled with the options of
+    jaxves's optimised programs (``compilation.options(False)``: 512-bit vectors on AVX-512 CPUs)."""
     c0 = time.process_time()
-    compiled = jax.jit(fn).lower(*args).compile()
+    compiled = jax.jit(fn, compiler_options=compilation.options(False)).lower(*args).compile()
     compile_s = time.process_time() - c0
     jax.block_until_ready(compiled(*args))
     runs = []
@@ -144,7 +145,7 @@ def main(argv=None):
              f"Command: `{command.strip()}` on {platform.node()} ({os.cpu_count()} cores, {platform.processor() or platform.machine()}), "
              f"jax {jax.__version__}, CPU backend, {blas}. Times are CPU seconds (process time: robust to other load on the "
              "machine); run = median of repeated calls of the separately compiled stage; compile = "
-             "lower + compile of that stage alone.", ""]
+             f"lower + compile of that stage alone, with jaxves's optimised options ({compilation.options(False)}).", ""]
     names = list(next(iter(results.values())))
     header = "| stage | " + " | ".join(f"n={n} run (ms) | n={n} compile (s)" for n in results) + " |"
     lines += [header, "|---" * (1 + 2 * len(results)) + "|"]
