@@ -6,10 +6,9 @@ thousands of times) but not for the programs that run once per run or shape (the
 stress-free shape's Newton solve, its sampling, the t = 0 electrostatics, a resampling).
 
 ``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
-LLVM at optimisation level 1. Measured (benchmarks/results/speed.md, sections 1 and 5, and
-docs/speed.md for the run before): the stress-free shape's XLA compile 1.22 -> 0.97 s, the
-start's 1.20 -> 0.71 s; the stepping program's 3.94 -> 2.77 s (n = 24) at 1.75x the time per
-step (the run before: 3.93 -> 2.11 s, 1.94x), which is why it uses them only when asked
+LLVM at optimisation level 1: the programs that run once use them; the stepping program's XLA
+compile at n = 24 takes 1.91 s with them against 3.32 s optimised, at 1.99x the time per step
+(benchmarks/results/speed.md, section 5), which is why it uses them only when asked
 (``Numerics(optimise=False)``: short runs, first looks, notebooks being edited, tests; it applies to
 ``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``; the gradients
 of ``jaxves.design.value_and_grad`` take ``optimise=False`` for the same).
