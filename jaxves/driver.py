@@ -139,10 +139,10 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     blank_state, blank_hist = (jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), x)
                                for x in jax.eval_shape(_start, stepper, shape, level0)[:2])
     if numerics.adaptive:
-        slots = _adaptive_slots(numerics, save_every, frames_per_chunk)
-        first = (_adaptive_chunk,) + _adaptive_chunk_inputs(
-            stepper, pulse_steps, adaptive.limits(pulse_steps, numerics), blank_state, blank_hist, None, t_end,
-            times[:slots], frames_per_chunk, slots, steps_per_chunk)
+        lim, slots = adaptive.limits(pulse_steps, numerics), _adaptive_slots(numerics, save_every, frames_per_chunk)
+        first = (_adaptive_chunk,) + _adaptive_chunk_inputs(stepper, pulse_steps, lim, blank_state, blank_hist, None,
+                                                            t_end, times[:slots], frames_per_chunk, slots,
+                                                            steps_per_chunk)
     else:
         first = (advance,) + _fixed_chunk_inputs(stepper, blank_state, blank_hist, dts, levels, restarts, 0,
                                                  min(steps_per_chunk, dts.size), times[:0], steps_per_chunk,
@@ -167,8 +167,8 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
 
     ahead.join()
     if numerics.adaptive:
-        state = _run_adaptive(stepper, pulse_steps, numerics, state, hist, t_end, times, save_every, record,
-                              after_chunk, steps_per_chunk, frames_per_chunk)
+        state = _run_adaptive(stepper, pulse_steps, lim, slots, state, hist, t_end, times, record, after_chunk,
+                              steps_per_chunk, frames_per_chunk)
     else:
         state = _run_fixed(stepper, shape, physics, numerics, state, hist, dts, levels, restarts, times, record,
                            after_chunk, steps_per_chunk, frames_per_chunk, checkpoint)
@@ -237,14 +237,12 @@ def _adaptive_slots(numerics, save_every, frames_per_chunk) -> int:
     return frames_per_chunk + int(np.ceil(numerics.dt / save_every)) + 1
 
 
-def _run_adaptive(stepper, drive, numerics, state, hist, t_end, times, save_every, record, after_chunk,
-                  steps_per_chunk, frames_per_chunk):
-    """Error-controlled steps (``jaxves.adaptive``) in compiled chunks of at most steps_per_chunk
-    attempts, each ending after the step that passes its frames_per_chunk-th frame time (and saving
-    the later frames that step passes too): the steps are those of ``jaxves.solve`` with the same
-    numerics; the final state."""
-    lim = adaptive.limits(drive, numerics)
-    slots = _adaptive_slots(numerics, save_every, frames_per_chunk)
+def _run_adaptive(stepper, drive, lim, slots, state, hist, t_end, times, record, after_chunk, steps_per_chunk,
+                  frames_per_chunk):
+    """Error-controlled steps (``jaxves.adaptive``, limits ``lim``) in compiled chunks of at most
+    steps_per_chunk attempts, each ending after the step that passes its frames_per_chunk-th frame time
+    and saving ``slots`` frames (``_adaptive_slots``: the later ones that step passes too): the steps
+    are those of ``jaxves.solve`` with the same numerics; the final state."""
     ctrl = None
     done = 0
     while int(state.status) == STATUS_OK and float(state.t) < t_end * (1 - 1e-12):

@@ -45,7 +45,9 @@ __all__ = [
     "laplace_single",
     "laplace_double",
     "stokes_single",
+    "stokes_single_components",
     "stokes_double",
+    "stokes_double_components",
     "log_window",
     "M1_SPLIT",
     "FAR_DEGREE",
@@ -227,16 +229,17 @@ def _stokes_single_parts(g, U):
     b_r = _pint(br, 3, U)
     u01 = U[(0, 1)]
     u03 = U[(0, 3)]
+    return ((_pair(lambda i: c_rr[i] + a_rr[i]), _pair(lambda i: dz * a_r[i])),
+            (_pair(lambda i: dz * b_r[i]), _pair(lambda i: u01[i] + dz * dz * u03[i])))
 
-    def pair(fn):
-        return tuple(fn(i) for i in range(2))  # 0: value, 1: logc
 
-    return ((pair(lambda i: c_rr[i] + a_rr[i]), pair(lambda i: dz * a_r[i])),
-            (pair(lambda i: dz * b_r[i]), pair(lambda i: u01[i] + dz * dz * u03[i])))
+def _pair(fn):
+    """(value, logc) = (fn(0), fn(1))."""
+    return fn(0), fn(1)
 
 
 def _stacked(parts):
-    """(value, logc) with trailing dims (2, 2) from ``_stokes_single_parts``' nested pairs."""
+    """(value, logc) with trailing dims (2, 2) from nested component pairs ((rr, rz), (zr, zz))."""
     return tuple(_stack22(*(parts[a][b][i] for a in range(2) for b in range(2))) for i in range(2))
 
 
@@ -262,16 +265,21 @@ def stokes_single(r, z, r0, z0):
     Returns (M, logc), each with trailing dims (2, 2) indexed [a, b]
     (a: target component, b: source component).
     """
+    return _stacked(stokes_single_components(r, z, r0, z0))
+
+
+def stokes_single_components(r, z, r0, z0):
+    """``stokes_single`` as nested component pairs ((rr, rz), (zr, zz)) of (value, logc): separate arrays
+    rather than a trailing (2, 2), each written contiguously (the operators' assembly uses them apart)."""
     g = _geometry(r, z, r0, z0)
-    return _stacked(_stokes_single_parts(g, _u_integrals(g, {1: 1, 3: 2})))
+    return _stokes_single_parts(g, _u_integrals(g, {1: 1, 3: 2}))
 
 
 def single_layer_set(r, z, n_r, n_z, r0, z0):
     """laplace_single, laplace_double and stokes_single sharing one evaluation of U(n, p).
 
     Returns three (value, logc) pairs (the time stepper needs all three at the same pairs), the
-    Stokeslet's as nested component pairs ((rr, rz), (zr, zz)) of (value, logc): separate arrays
-    rather than a trailing (2, 2), so that XLA computes them in one pass over the pairs.
+    Stokeslet's as in ``stokes_single_components``.
     """
     g = _geometry(r, z, r0, z0)
     U = _u_integrals(g, {1: 1, 3: 2})
@@ -285,6 +293,11 @@ def stokes_double(r, z, n_r, n_z, r0, z0):
     T_ijk = -6 xh_i xh_j xh_k / rho^5, n(phi) = n_r e_r(phi) + n_z e_z.
     Returns (T, logc), each with trailing dims (2, 2) indexed [a, b].
     """
+    return _stacked(stokes_double_components(r, z, n_r, n_z, r0, z0))
+
+
+def stokes_double_components(r, z, n_r, n_z, r0, z0):
+    """``stokes_double`` as nested component pairs ((rr, rz), (zr, zz)) of (value, logc)."""
     g = _geometry(r, z, r0, z0)
     n_r, n_z = jnp.asarray(n_r), jnp.asarray(n_z)
     U = _u_integrals(g, {5: 3})
@@ -296,9 +309,5 @@ def stokes_double(r, z, n_r, n_z, r0, z0):
     rn = _pint(_pmul(ar, npoly), 5, U)
     bn = _pint(_pmul(br, npoly), 5, U)
     nn = _pint(npoly, 5, U)
-    parts = []
-    for i in range(2):
-        parts.append(
-            -6.0 * _stack22(rr[i], dz * rn[i], dz * bn[i], dz * dz * nn[i])
-        )
-    return parts[0], parts[1]
+    return ((_pair(lambda i: -6.0 * rr[i]), _pair(lambda i: -6.0 * (dz * rn[i]))),
+            (_pair(lambda i: -6.0 * (dz * bn[i])), _pair(lambda i: -6.0 * (dz * dz * nn[i]))))

@@ -181,11 +181,6 @@ def _vector_operator(q: Rule, weights):
     return jnp.concatenate(rows, axis=0)
 
 
-def _components(value, logc):
-    """A kernel with trailing dims (2, 2) as nested component pairs [a][b] = (value_ab, logc_ab)."""
-    return [[(value[..., a, b], logc[..., a, b]) for b in range(2)] for a in range(2)]
-
-
 def _vector_weights(q: Rule, src: Sources, parts):
     """``_weights`` of each component of nested (value, logc) pairs [a][b]."""
     return [[_weights(q, src, *parts[a][b]) for b in range(2)] for a in range(2)]
@@ -209,16 +204,16 @@ def laplace_double(q: Rule, shape: Shape, src: Sources | None = None, mirror: bo
 def stokes_single(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
     """int G . f dA with the Oseen tensor G_ij = d_ij/rho + x_i x_j/rho^3 on (f_r, f_z) -> (u_r, u_z)."""
     src = sources(q, shape) if src is None else src
-    value, logc = kernels.stokes_single(src.r[None, :], src.z[None, :], *_targets(shape, mirror))
-    return _vector_operator(q, _vector_weights(q, src, _components(value, logc)))
+    parts = kernels.stokes_single_components(src.r[None, :], src.z[None, :], *_targets(shape, mirror))
+    return _vector_operator(q, _vector_weights(q, src, parts))
 
 
 def stokes_double(q: Rule, shape: Shape, src: Sources | None = None, mirror: bool = False):
     """int u_j T_ijk n_k dA with T_ijk = -6 x_i x_j x_k / rho^5 (direct value) on (u_r, u_z)."""
     src = sources(q, shape) if src is None else src
-    value, logc = kernels.stokes_double(
+    parts = kernels.stokes_double_components(
         src.r[None, :], src.z[None, :], src.n_r[None, :], src.n_z[None, :], *_targets(shape, mirror))
-    return _vector_operator(q, _vector_weights(q, src, _components(value, logc)))
+    return _vector_operator(q, _vector_weights(q, src, parts))
 
 
 class LayerOperators(eqx.Module):

@@ -43,8 +43,9 @@ multiplier by least squares). Below nu = 0.75 the spheroid is a poor guess
 from 0.75 in 12 equal steps (secant predictor, 3 Newton corrections each); a
 traced nu (jit, vmap, grad) takes the same fixed-length loop, which for
 nu >= 0.75 simply iterates Newton at nu. A concrete nu >= 0.75 skips it: a smaller
-program (0.3 s less compile), whose Newton solve converges from the spheroid in
-3-6 steps to the same minimiser (tests/test_shapes.py). The final
+program (the solve's XLA compile 0.77 -> 0.60 s, benchmarks/results/speed.md, section 1),
+whose Newton solve converges from the spheroid in at most 8 steps to the same minimiser
+(tests/test_shapes.py). The final
 solve is ``optimistix.root_find`` with ``optimistix.Newton`` to the tolerance,
 differentiated implicitly (``optimistix.ImplicitAdjoint``), so the shape and
 the energy are differentiable with respect to nu (``jax.grad``, ``jax.jit``).
