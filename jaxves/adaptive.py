@@ -140,8 +140,7 @@ def error_ratio(lim: Limits, stepper, ctrl, hist, out, t1):
     span = jnp.where(hist.t_now > hist.t_prev, hist.t_now - hist.t_prev, 1.0)
     line = hist.now + (hist.now - hist.prev) * (t1 - hist.t_now) / span
     guesses = jnp.stack([_predictor(ctrl, hist, t1), line])
-    guesses = jax.lax.cond(out.relabelled, lambda g: jax.vmap(lambda f: relabelled_history(stepper, f, out.angles))(g),
-                           lambda g: g, guesses)
+    guesses = jax.lax.cond(out.relabelled, lambda g: relabelled_history(stepper, g, out.angles), lambda g: g, guesses)
     new = out.fields[:3]
     scale = tol(jnp.maximum(jnp.abs(new), jnp.abs(hist.now[:3])))
     milne = jnp.sqrt(jnp.mean((MILNE * (new - guesses[0, :3]) / scale) ** 2))

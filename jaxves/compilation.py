@@ -105,16 +105,24 @@ def _by_backend(make, fn, quick: bool):
 
 
 def compile_ahead(program, *args, **kwargs) -> threading.Thread:
-    """Compile ``program`` (made by this module) for these arguments in a background thread.
+    """Lower ``program`` (made by this module) for these arguments now and compile it in a background
+    thread.
 
-    XLA compiles outside the GIL, so the caller's next work (the t = 0 electrostatics, say) runs on
-    another core meanwhile; a later call whose arguments have the same shapes, dtypes and static
-    values finds the program compiled (JAX's in-memory cache). Join the thread before that call
-    (else the call compiles the program a second time). A failure is left to the call to raise.
+    Tracing and lowering hold the GIL, so they run here, before the caller's next work; XLA compiles
+    outside the GIL, so that work (the t = 0 electrostatics, say) then runs on another core meanwhile.
+    A later call whose arguments have the same shapes, dtypes and static values finds the program
+    compiled (JAX's in-memory cache). Join the thread before that call (else the call compiles the
+    program a second time). A failure is left to the call to raise.
     """
+    try:
+        lowered = program.lower(*args, **kwargs)
+    except Exception:  # noqa: BLE001 -- the call itself traces again and raises
+        lowered = None
+
     def work():
         try:
-            program.lower(*args, **kwargs).compile()
+            if lowered is not None:
+                lowered.compile()
         except Exception:  # noqa: BLE001 -- the call itself compiles again and raises
             pass
 

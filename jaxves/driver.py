@@ -136,7 +136,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     times = frame_times(t_end, save_every)
     steps_per_chunk, frames_per_chunk = int(steps_per_chunk), int(frames_per_chunk)
     # the first chunk's program compiles on another core while the start is computed (on blank inputs)
-    blank_state, blank_hist = (jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), x)
+    blank_state, blank_hist = (jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), x)
                                for x in jax.eval_shape(_start, stepper, shape, level0)[:2])
     if numerics.adaptive:
         lim, slots = adaptive.limits(pulse_steps, numerics), _adaptive_slots(numerics, save_every, frames_per_chunk)

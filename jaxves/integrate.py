@@ -50,7 +50,7 @@ import numpy as np
 
 from . import electric, membrane, outputs, quadrature, spectral, stokes
 from .config import Numerics, Physics
-from .geometry import Shape, area, equal_arclength_angles, evaluate_shape, geometry, is_symmetric, volume
+from .geometry import Shape, area, equal_arclength_angles, geometry, is_symmetric, volume
 
 #: Newton iterations of the charging coupled with the pores (``Stepper._porating_charge``)
 PORATION_NEWTON = 4
@@ -181,10 +181,11 @@ class StepFields(eqx.Module):
 
 
 def relabel_fields(fields, angles):
-    """Fields (k, n+1) with rows r, z, then scalar fields even about the poles, evaluated at the
-    parameter values ``angles`` by spectral interpolation (r odd, everything else even)."""
-    shape = evaluate_shape(Shape(fields[0], fields[1]), angles)
-    return jnp.stack([shape.r, shape.z, *(spectral.evaluate(f, angles, odd=False) for f in fields[2:])])
+    """Fields (..., k, n+1) with rows r, z, then scalar fields even about the poles, evaluated at the
+    parameter values ``angles`` (n+1,) by spectral interpolation (r odd and 0 on the axis, every other
+    row even), all rows at once."""
+    r = spectral.evaluate(fields[..., 0, :], angles, odd=True).at[..., 0].set(0.0).at[..., -1].set(0.0)
+    return jnp.concatenate([r[..., None, :], spectral.evaluate(fields[..., 1:, :], angles, odd=False)], axis=-2)
 
 
 class Stepper(eqx.Module):
@@ -457,13 +458,13 @@ def _mirror_fold(n1: int) -> _MirrorFold:
 
 
 def _symmetrised(fields):
-    """Fields (7, n+1) with the round-off asymmetry of the state rows removed (mirror path)."""
-    state = fields[_MIRROR_ROWS]
-    return fields.at[_MIRROR_ROWS].set(0.5 * (state + _MIRROR_PARITY * state[:, ::-1]))
+    """Fields (..., 7, n+1) with the round-off asymmetry of the state rows removed (mirror path)."""
+    state = fields[..., _MIRROR_ROWS, :]
+    return fields.at[..., _MIRROR_ROWS, :].set(0.5 * (state + _MIRROR_PARITY * state[..., ::-1]))
 
 
 def relabelled_history(stepper, fields, angles):
-    """Earlier step ends (7, n+1) carried to the labels of a relabelling step (mirror path: symmetrised,
+    """Earlier step ends (..., 7, n+1) carried to the labels of a relabelling step (mirror path: symmetrised,
     so that saved values keep the exact symmetry of the state)."""
     fields = relabel_fields(fields, angles)
     return _symmetrised(fields) if stepper.numerics.mirror else fields

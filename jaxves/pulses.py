@@ -202,7 +202,10 @@ class Pulse(eqx.Module):
         a step is its segment's level; with rise_time > 0 the amplitude at the step end, which lags
         the ramp by at most one step: use dt << rise_time to resolve the ramp."""
         t0, dt, seg = stepping.step_grid(self.switch_times, t_end, n_steps, ramp)
-        return t0, dt, (self.amplitude(t0 + dt) if self.rise_time > 0 else self.levels[seg])
+        if self.rise_time > 0:
+            return t0, dt, self.amplitude(t0 + dt)
+        levels = concrete_np(self.levels) if isinstance(t0, np.ndarray) else None  # a concrete plan stays numpy
+        return t0, dt, (self.levels if levels is None else levels)[seg]
 
     # -- plotting / diagnostics helpers ----------------------------------------
     def end_of_field(self, t_end=None):

@@ -112,13 +112,12 @@ def _half_quadrature(q: int):
     samples f at the nodes (exact Legendre integration).
     """
     x, w = np.polynomial.legendre.leggauss(q)
-    vander = np.polynomial.legendre.legvander(x, q - 1)  # P_m(x_i)
-    to_coef = (2.0 * np.arange(q) + 1.0)[:, None] / 2.0 * (vander.T * w[None, :])
-    integ = np.zeros((q, q))
-    for m in range(q):
-        e = np.zeros(q)
-        e[m] = 1.0
-        integ[:, m] = np.polynomial.legendre.legval(x, np.polynomial.legendre.legint(e, lbnd=-1.0))
+    vander = np.polynomial.legendre.legvander(x, q)  # P_m(x_i), m = 0..q
+    to_coef = (2.0 * np.arange(q) + 1.0)[:, None] / 2.0 * (vander[:, :q].T * w[None, :])
+    # int_{-1}^{x} P_m = (P_{m+1} - P_{m-1}) / (2m + 1) for m >= 1 (from (2m+1) P_m = P'_{m+1} - P'_{m-1};
+    # P_{m+1}(-1) = P_{m-1}(-1)), and x + 1 for m = 0
+    m = np.arange(1, q)
+    integ = np.concatenate([(x + 1.0)[:, None], (vander[:, 2:] - vander[:, :-2]) / (2.0 * m + 1.0)], axis=1)
     half = 0.5
     sigma = (x + 1.0) * half / 2.0
     return sigma, w * half / 2.0, (integ @ to_coef) * half / 2.0

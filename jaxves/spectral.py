@@ -98,16 +98,28 @@ def series_matrix(n: int, odd: bool) -> np.ndarray:
     return (-spectra.imag if odd else spectra.real).T
 
 
-def evaluate(f, alpha, odd: bool, order: int = 0):
-    """The trigonometric interpolant of f (or its derivative) at arbitrary angles.
+def _real_coefficients(f, odd: bool):
+    """c_k, k = 0..n, of the interpolant sum_k c_k cos(k alpha) (even) or sin(k alpha) (odd), over
+    f's last axis (``series_matrix``)."""
+    return f @ jnp.asarray(series_matrix(f.shape[-1] - 1, odd).T)
 
-    f has shape (n+1,); alpha any shape; the result has the shape of alpha.
+
+#: d^j/dx^j of cos x as a function of x, j = 0..3 (the derivatives of sin x are those of cos x one on)
+_COS_DERIVATIVES = (jnp.cos, lambda x: -jnp.sin(x), lambda x: -jnp.cos(x), jnp.sin)
+
+
+def evaluate(f, alpha, odd: bool, order: int = 0):
+    """The trigonometric interpolant of f (or its derivative) at arbitrary angles:
+    d^q/d alpha^q sum_k c_k cos(k alpha) = sum_k c_k k^q cos^(q)(k alpha) (even; sin(k alpha) odd),
+    with the real coefficients c_k of ``series_matrix``.
+
+    f has shape (..., n+1); alpha any shape; the result has the shape f.shape[:-1] + alpha.shape.
     """
     n = f.shape[-1] - 1
-    coef = _coefficients(f, odd) * _series_weights(n)
-    k = jnp.arange(n + 1)
-    phase = jnp.exp(1j * k * jnp.asarray(alpha)[..., None]) * (1j * k) ** order
-    return jnp.real(phase @ coef)
+    k = np.arange(n + 1)
+    wave = _COS_DERIVATIVES[(order - (1 if odd else 0)) % 4]
+    basis = wave(jnp.asarray(alpha)[..., None] * k) * k.astype(float) ** order
+    return jnp.tensordot(_real_coefficients(f, odd), basis, axes=([-1], [-1]))
 
 
 def interpolation_matrix(n: int, alpha: np.ndarray, odd: bool, order: int = 0) -> np.ndarray:
@@ -133,13 +145,18 @@ def odd_quadrature_weights(n: int) -> np.ndarray:
 
 
 def cumulative_integral(f, alpha, odd: bool):
-    """int_0^alpha f(a) da for the interpolant of f (any parity), at angles ``alpha``."""
+    """int_0^alpha f(a) da for the interpolant of f (any parity), at angles ``alpha``: with the real
+    coefficients c_k, c_0 alpha + sum_{k>=1} c_k sin(k alpha) / k (even) or
+    sum_k c_k (1 - cos(k alpha)) / k (odd). f (..., n+1) as in ``evaluate``."""
     n = f.shape[-1] - 1
-    coef = _coefficients(f, odd) * _series_weights(n)
-    k = jnp.arange(1, n + 1)
+    k = np.arange(1, n + 1)
     alpha = jnp.asarray(alpha)
-    modes = (jnp.exp(1j * k * alpha[..., None]) - 1.0) / (1j * k)
-    return jnp.real(coef[0]) * alpha + jnp.real(modes @ coef[1:])
+    phase = alpha[..., None] * k
+    c = _real_coefficients(f, odd)
+    if odd:
+        return jnp.tensordot(c[..., 1:], (1.0 - jnp.cos(phase)) / k, axes=([-1], [-1]))
+    mean = jnp.expand_dims(c[..., 0], tuple(range(c.ndim - 1, c.ndim - 1 + alpha.ndim)))
+    return mean * alpha + jnp.tensordot(c[..., 1:], jnp.sin(phase) / k, axes=([-1], [-1]))
 
 
 def lowpass(f, odd: bool, strength: float = 36.0, order: int = 36):

@@ -30,6 +30,7 @@ and switch_k = t_end.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -88,11 +89,13 @@ def _segment_weights(ramp: np.ndarray, n: int) -> np.ndarray:
 def segments(switch_times, t_end):
     """(starts, ends), each of static length k + 1: the segments clipped to [0, t_end] (a segment
     past t_end has zero length). Differentiable in the switch times and t_end (smooth away from clipping)."""
-    t_end = jnp.asarray(t_end, dtype=jnp.float64)
     tn = concrete_np(t_end)
     if tn is not None and (not np.isfinite(tn) or tn < 0):
         raise ValueError(f"segments: t_end must be a finite number in [0, inf), got {float(tn)!r}")
-    return _segments_impl(switch_times, t_end)
+    s = concrete_np(switch_times)
+    if s is not None and tn is not None:  # concrete (host planning): numpy, nothing to compile
+        return _bounds(np, s, tn)
+    return _segments_impl(switch_times, jnp.asarray(t_end, dtype=jnp.float64))
 
 
 def segment_steps(switch_times, t_end, dt, ramp: tuple = ()) -> tuple:
@@ -148,7 +151,7 @@ def step_grid(switch_times, t_end, n_steps, ramp: tuple = ()):
         frac.append(np.concatenate([[0.0], np.cumsum(w)[:-1]]))
         share.append(w)
     seg, frac, share = (np.concatenate(x) for x in (seg, frac, share))
-    t0, dt = _grid_impl(starts, lengths, seg, frac, share)
+    t0, dt = (_grid if isinstance(starts, np.ndarray) else _grid_impl)(starts, lengths, seg, frac, share)
     return t0, dt, seg
 
 
@@ -160,15 +163,19 @@ def segment_starts(n_steps) -> np.ndarray:
     return flags
 
 
-@jax.jit
-def _grid_impl(starts, lengths, seg, frac, share):
+def _grid(starts, lengths, seg, frac, share):
+    """(t_start, dt) of every step from its segment's bounds (numpy or jax arrays alike)."""
     length = lengths[seg]
     return starts[seg] + length * frac, length * share
 
 
-@jax.jit
-def _segments_impl(s, t_end):
-    inner = jnp.clip(s, 0.0, t_end)
-    starts = jnp.concatenate([jnp.zeros((1,), t_end.dtype), inner])
-    ends = jnp.concatenate([inner, t_end[None]])
-    return starts, ends
+_grid_impl = jax.jit(_grid)
+
+
+def _bounds(xp, s, t_end):
+    """(starts, ends) of the segments clipped to [0, t_end], in numpy or jax.numpy (``xp``)."""
+    inner = xp.clip(s, 0.0, t_end)
+    return xp.concatenate([xp.zeros((1,), t_end.dtype), inner]), xp.concatenate([inner, t_end[None]])
+
+
+_segments_impl = jax.jit(functools.partial(_bounds, jnp))

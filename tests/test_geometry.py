@@ -404,3 +404,38 @@ def test_spectral_derivatives_against_analytic(n):
         k = jnp.arange(n + 1)
         fft = jnp.fft.irfft(spectral._coefficients(jnp.asarray(even), False) * (1j * k) ** 2, n=2 * n)[: n + 1]
         assert max_err(spectral.derivative(jnp.asarray(even), False, 2), fft) < 1e-12 * float(jnp.max(jnp.abs(fft)))
+
+
+def test_interpolant_off_the_nodes_against_analytic_fields():
+    """spectral.evaluate (value and derivatives 1-3) and spectral.cumulative_integral between the nodes, on
+    an even and an odd analytic field, against the exact values (spectral accuracy at n = 48: the fields'
+    coefficients fall as I_k(1) ~ 1/(2^k k!), round-off long before k = 48; bound 50 eps n^order); a stack
+    of fields (..., n+1) is evaluated row by row, to round-off."""
+    n = 48
+    a = spectral.nodes(n)
+    t = np.linspace(0.01, np.pi - 0.01, 37)  # between and beyond the nodes
+    even, odd = jnp.asarray(np.exp(np.cos(a))), jnp.asarray(np.sin(a) * np.exp(np.cos(a)))
+    c, s, e = np.cos(t), np.sin(t), np.exp(np.cos(t))
+    exact_even = (e, -s * e, (s**2 - c) * e, (3 * s * c + s - s**3) * e)
+    exact_odd = (s * e, (c - s**2) * e, (-3 * s * c - s + s**3) * e,
+                 (-c - 3 * c**2 + 4 * s**2 + 6 * s**2 * c - s**4) * e)
+    for f, is_odd, exact in ((even, False, exact_even), (odd, True, exact_odd)):
+        for order in range(4):
+            got = np.asarray(spectral.evaluate(f, jnp.asarray(t), is_odd, order))
+            bound = 50 * np.finfo(float).eps * max(n**order, 1) * np.max(np.abs(exact[order]))
+            assert max_err(got, exact[order]) < bound, (is_odd, order)
+    # int_0^t e^{cos} sin = e - e^{cos t}; int_0^t of the even field by the trapezoid-free identity below
+    got_odd = np.asarray(spectral.cumulative_integral(odd, jnp.asarray(t), True))
+    assert max_err(got_odd, np.e - e) < 1e-14
+    fine = np.linspace(0.0, t[-1], 20001)
+    brute = np.concatenate([[0.0], np.cumsum(0.5 * (np.exp(np.cos(fine[1:])) + np.exp(np.cos(fine[:-1])))
+                                             * np.diff(fine))])
+    got_even = np.asarray(spectral.cumulative_integral(even, jnp.asarray(fine[-1]), False))
+    assert abs(float(got_even) - brute[-1]) < 1e-8  # the trapezoid rule's own error: ~ h^2 / 12 ~ 2e-9
+    rows = jnp.stack([even, 2.0 * even, even**2])[None]  # (1, 3, n + 1)
+    stacked = np.asarray(spectral.evaluate(rows, jnp.asarray(t), False, 1))
+    assert stacked.shape == (1, 3, t.size)
+    for i in range(3):
+        single = spectral.evaluate(rows[0, i], jnp.asarray(t), False, 1)
+        assert max_err(stacked[0, i], single) < 1e-15 * n * float(jnp.max(jnp.abs(rows[0, i])))
+    assert np.shape(spectral.cumulative_integral(rows, jnp.asarray(1.0), False)) == (1, 3)

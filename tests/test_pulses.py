@@ -405,3 +405,27 @@ def test_graded_steps_short_segment_and_switch_time_gradient():
     np.testing.assert_allclose(float(g), 1.0, rtol=1e-12)
     with pytest.raises(ValueError, match="ramp"):
         p.steps(2.0, 0.1, (0.5, 1.5))
+
+
+@pytest.mark.parametrize("p", [unipolar(10.5), two_step(17.0, 4.0, 0.35), schedule([0, 0.3, 2.2, 9.0], [1, -1, 0.5])],
+                         ids=lambda p: p.describe())
+def test_concrete_step_plan_in_numpy_equals_the_traced_plan(p, caplog):
+    """A concrete pulse plans its steps in numpy (the host planning of a fresh process compiles nothing: a
+    compile costs 10-60 ms there, benchmarks/results/speed.md); the traced plan (inside jit, as under grad
+    or vmap) gives the same steps, to the last bit of the same arithmetic."""
+    import logging
+
+    ramp = (0.25, 0.5)
+    n_steps = p.steps(44.0, 0.37, ramp)
+    jax.clear_caches()  # what earlier tests compiled is compiled again, where it is compiled at all
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING, logger="jax"):
+            host = p.step_times(44.0, n_steps, ramp)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert not [r for r in caplog.records if r.getMessage().startswith("Compiling")]
+    assert all(isinstance(x, np.ndarray) for x in host)
+    traced = jax.jit(lambda q, t: q.step_times(t, n_steps, ramp))(p, jnp.asarray(44.0))
+    for a, b in zip(host, traced):
+        np.testing.assert_allclose(a, np.asarray(b), rtol=1e-15, atol=0)

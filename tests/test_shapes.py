@@ -293,3 +293,18 @@ def test_non_minimum_raises_runtime_error(monkeypatch):
         lambda s: s.lead_coefficient, real(*a)(nu), jnp.asarray(-0.3))))
     with pytest.raises(RuntimeError, match="off the prolate branch"):
         shapes.stress_free_energy(0.9)
+
+
+@pytest.mark.parametrize("q", [16, 256])
+def test_half_quadrature_integrates_polynomials_exactly(q):
+    """shapes._half_quadrature: Gauss-Legendre weights on [0, 1/2] and the cumulative-integral matrix C,
+    exact for polynomials of degree < q: int_0^sigma x^k with x = 4 s - 1 in [-1, 1] (closed form), to
+    round-off (q = 256: the quadrature the spheroid's start uses; measured 8.5e-16, bound 4 q eps = 2.3e-13)."""
+    from jaxves.shapes import _half_quadrature
+
+    sigma, w, cumulative = _half_quadrature(q)
+    x = 4.0 * sigma - 1.0
+    for k in (0, 1, 7, q - 1):
+        exact = (x ** (k + 1) - (-1.0) ** (k + 1)) / (4.0 * (k + 1))
+        np.testing.assert_allclose(cumulative @ x**k, exact, rtol=0, atol=4 * q * np.finfo(float).eps)
+        assert float(np.sum(w * x**k)) == pytest.approx((1.0 - (-1.0) ** (k + 1)) / (4.0 * (k + 1)), abs=1e-14)
