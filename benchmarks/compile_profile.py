@@ -1,0 +1,246 @@
+"""What XLA spends the stepping program's compile on, and which parts of the step make the program.
+
+The program is the first chunk that ``jaxves.simulate`` compiles for UP(t_m) (beta = 2, n = 24,
+dt = 0.05, 200 steps per chunk, the mirror path: ``solver.advance``), built as simulate builds it.
+This process has no compilation cache.
+
+1. The lowered program (StableHLO) by part of the step: the operations (constants left out) that
+   each part of the code contributes, from the source locations JAX records (the ring kernels, the
+   membrane force and its Jacobian, the relabelling, the dense output, the per-step scalars, ...).
+2. XLA's compile of it, optimised (``compilation.options(False)``, what simulate uses) and with the
+   quick options (``compilation.QUICK``, ``Numerics(optimise=False)``): wall and CPU seconds, and
+   the phases from XLA's own trace events (``jax.profiler``, no Python tracer): the HLO passes,
+   the emission of the kernels (one thread) and the code generation of the kernels (XLA's codegen
+   threads, one per core), with the number of kernels and the CPU milliseconds per kernel.
+
+With ``--before REV`` the same measurements of that revision (checked out with ``git worktree``) run
+too, each tree in its own fresh processes, interleaved (``--repeats`` per tree; the process with the
+fastest optimised compile is kept), and the report puts them side by side.
+
+    python benchmarks/compile_profile.py --before 0902c47    # -> benchmarks/results/compile_profile.{md,json}
+"""
+from __future__ import annotations
+
+from jaxves import runtime
+
+runtime.configure(cache=False)
+
+import argparse  # noqa: E402
+import collections  # noqa: E402
+import datetime  # noqa: E402
+import glob  # noqa: E402
+import json  # noqa: E402
+import os  # noqa: E402
+import platform  # noqa: E402
+import re  # noqa: E402
+import subprocess  # noqa: E402
+import sys  # noqa: E402
+import tempfile  # noqa: E402
+import time  # noqa: E402
+
+import jax  # noqa: E402
+import numpy as np  # noqa: E402
+
+import jaxves  # noqa: E402
+from jaxves import compilation, driver, fieldmodel, presets, solver  # noqa: E402
+
+HERE = os.path.dirname(os.path.abspath(__file__))
+REPEATS = 3
+T_END, N, DT, CHUNK, FRAMES = 44.0, 24, 0.05, 200, 25
+#: parts of the step, by the first of these functions found on an operation's call stack (innermost first)
+PARTS = (("ring kernels", ("_u_integrals", "_stokes_single_parts", "_laplace_double", "stokes_double_components")),
+         ("layer operators (assembly)", ("layer_operators",)),
+         ("membrane force, its Jacobian, Stokes solve", ("Stepper._move",)),
+         ("charging solve", ("Stepper._charge",)),
+         ("relabelling (state)", ("Stepper._relabel", "equal_arclength_angles", "equal_arclength_angles.<locals>.newton")),
+         ("status checks", ("Stepper._status",)),
+         ("dense output (history, relabelled)", ("_save_step",)),
+         ("per-step scalars", ("_step_scalars", "extents", "extents.<locals>.newton")),
+         ("rest of the step", ("Stepper.__call__",)))
+#: XLA's trace events of each compile phase (CpuCompiler, the thunk emitter, the codegen threads)
+HLO_PASSES = ("HLO passes through layout assignment", "HLO passes after layout assignment")
+EMISSION = "ThunkEmitter::EmitEntryComputation"
+KERNEL = "TaskDispatcher::dispatch"
+
+
+def first_chunk():
+    """(advance, its arguments) of simulate's first chunk for UP(t_m) at n = 24, dt = 0.05."""
+    preset = presets.get("up-tm")
+    shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
+    shape, physics, numerics = driver._checked(shape, preset.make_physics(), jaxves.Numerics(n=N, dt=DT), T_END)
+    numerics = fieldmodel.resolve(shape, physics, preset.pulse, T_END, numerics)
+    drive, omega = solver.field_drive(preset.pulse, numerics)
+    stepper = solver.make_step(physics, numerics, omega=omega)
+    n_steps = solver.plan_steps(drive, T_END, numerics)
+    _, dts, levels = (np.asarray(x) for x in drive.step_times(T_END, n_steps, solver.step_ramp(drive, numerics)))
+    state, hist, *_ = driver._start(stepper, shape, levels[0])
+    return driver._fixed_chunk_inputs(stepper, state, hist, dts, levels, drive.restarts(n_steps), 0, CHUNK,
+                                      np.zeros(0), CHUNK, FRAMES)
+
+
+def _call_stacks(asm: str):
+    """{location alias: [function names, outermost first]} from MLIR debug locations."""
+    locs = dict(re.findall(r"^(#loc\d*) = (loc\(.*\))$", asm, re.M))
+    memo = {}
+
+    def names(key):
+        if key not in memo:
+            text = locs.get(key, "")
+            site = re.match(r"loc\(callsite\((#loc\d+) at (#loc\d+)\)\)", text)
+            named = re.match(r'loc\("([^"]+)"\((#loc\d+)\)\)', text)
+            memo[key] = (names(site.group(2)) + names(site.group(1)) if site
+                         else [named.group(1)] + names(named.group(2)) if named and not named.group(1).startswith(("jit(", "/"))
+                         else names(named.group(2)) if named else [])
+        return memo[key]
+
+    return names
+
+
+def parts_of(lowered) -> dict:
+    """StableHLO operations (no constants) per part of the step (``PARTS``), and the total."""
+    asm = lowered.compiler_ir().operation.get_asm(enable_debug_info=True, large_elements_limit=16)
+    names = _call_stacks(asm)
+    counts = collections.Counter()
+    for op, loc in re.findall(r'= "?stablehlo\.(\w+)"?.*loc\((#loc\d+)\)', asm):
+        if op == "constant":
+            continue
+        stack = names(loc)
+        part = next((label for label, keys in PARTS if any(k in stack for k in keys)), "unattributed (the scans; JAX's own lowerings: LU, loops)")
+        counts[part] += 1
+    return dict(counts, total=sum(counts.values()))
+
+
+def phases(trace_dir: str) -> dict:
+    """Seconds of the compile phases and the kernels' CPU milliseconds from XLA's trace events."""
+    from jax._src.lib import _profile_data  # the reader of jax.profiler's trace files
+
+    (path,) = glob.glob(os.path.join(trace_dir, "**", "*.xplane.pb"), recursive=True)
+    total = collections.Counter()
+    kernels = []
+    for plane in _profile_data.ProfileData.from_file(path).planes:
+        for line in plane.lines:
+            for event in line.events:
+                total[event.name] += event.duration_ns / 1e9
+                if event.name == KERNEL:
+                    kernels.append(event.duration_ns / 1e6)
+    kernels = np.asarray(kernels)
+    return dict(hlo_passes=sum(total[name] for name in total if name.startswith(HLO_PASSES)),
+                emission=total[EMISSION], codegen_cpu=float(kernels.sum() / 1e3), kernels=int(kernels.size),
+                kernel_ms_median=float(np.median(kernels)), kernel_ms_p90=float(np.percentile(kernels, 90)))
+
+
+def compile_profile(lowered, options) -> dict:
+    """Wall and CPU seconds of XLA's compile with these options, and its phases."""
+    profile = jax.profiler.ProfileOptions()
+    profile.python_tracer_level = 0
+    with tempfile.TemporaryDirectory() as trace_dir:
+        jax.profiler.start_trace(trace_dir, profiler_options=profile)
+        cpu, wall = time.process_time(), time.perf_counter()
+        compiled = lowered.compile(compiler_options=options)
+        wall, cpu = time.perf_counter() - wall, time.process_time() - cpu
+        jax.profiler.stop_trace()
+        result = dict(wall=wall, cpu=cpu, **phases(trace_dir))
+    result["fusions"] = compiled.as_text().count(" fusion(")
+    return result
+
+
+def measure() -> dict:
+    """This process's measurements (parts, lowering, compiles) of the jaxves it imports."""
+    inputs = first_chunk()
+    start = time.perf_counter()
+    lowered = solver.advance.lower(*inputs).lowered  # equinox's Lowered wraps JAX's
+    lowering = time.perf_counter() - start
+    compiles = {label: compile_profile(lowered, options)
+                for label, options in (("optimised", compilation.options(False)), ("quick", compilation.QUICK))}
+    return dict(parts=parts_of(lowered), trace_and_lower=lowering, compiles=compiles)
+
+
+def measured_in_child(tree: str) -> dict:
+    """``measure()`` in a fresh process that imports the jaxves of ``tree``."""
+    with tempfile.TemporaryDirectory() as scratch:
+        out = os.path.join(scratch, "result.json")
+        env = dict(os.environ, PYTHONPATH=tree)
+        subprocess.run([sys.executable, os.path.abspath(__file__), "--child", out], check=True, env=env, cwd=tree)
+        with open(out) as fh:
+            return json.load(fh)
+
+
+def fastest(runs: list) -> dict:
+    """Of repeated measurements of one tree, the one whose optimised compile was fastest (wall)."""
+    return min(runs, key=lambda r: r["compiles"]["optimised"]["wall"])
+
+
+def report(results: dict, command: str) -> str:
+    labels = list(results)
+    stamp = datetime.datetime.now().isoformat(timespec="seconds")
+    lines = ["# The stepping program's compile, by part of the step and by phase of XLA", "",
+             f"Command: `{command}` on {platform.node()} ({os.cpu_count()} cores, {platform.machine()}), {stamp}; "
+             f"jax {jax.__version__}; each tree in its own fresh processes, interleaved, no compilation cache, the "
+             "process with the fastest optimised compile of each tree kept. The program: "
+             f"simulate's first chunk of UP(t_m) (n = {N}, dt = {DT}, {CHUNK} steps, mirror path, `solver.advance`); "
+             "traced and lowered in " + ", ".join(f"{r['trace_and_lower']:.2f} s ({k})" for k, r in results.items()) + ".",
+             "", "## 1. The lowered program by part of the step", "",
+             "StableHLO operations (constants left out), by the part of the code on each one's call stack.", "",
+             "| part | " + " | ".join(labels) + " |", "|---" * (len(labels) + 1) + "|"]
+    last = results[labels[-1]]["parts"]
+    for part in sorted((k for k in last if k != "total"), key=lambda k: -last[k]):
+        lines.append(f"| {part} | " + " | ".join(str(r["parts"].get(part, 0)) for r in results.values()) + " |")
+    lines += ["| **all** | " + " | ".join(str(r["parts"]["total"]) for r in results.values()) + " |", "",
+              "## 2. XLA's compile", "",
+              "Wall and CPU seconds; the phases from XLA's trace events: the HLO passes, the emission of the kernels "
+              "(one thread), their code generation (CPU seconds summed over XLA's codegen threads, one per core).", "",
+              "| tree | options | wall s | CPU s | HLO passes s | kernel emission s | kernel codegen CPU s | kernels "
+              "| ms per kernel (median, p90) | fusions |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for tree, r in results.items():
+        for label, c in r["compiles"].items():
+            lines.append(f"| {tree} | {label} | {c['wall']:.2f} | {c['cpu']:.2f} | {c['hlo_passes']:.2f} | "
+                         f"{c['emission']:.2f} | {c['codegen_cpu']:.2f} | {c['kernels']} | "
+                         f"{c['kernel_ms_median']:.1f}, {c['kernel_ms_p90']:.1f} | {c['fusions']} |")
+    opt = results[labels[-1]]["compiles"]["optimised"]
+    lines += ["", f"Optimised ({labels[-1]}), the code generation of {opt['kernels']} kernels takes "
+              f"{opt['codegen_cpu']:.2f} CPU s ({opt['codegen_cpu'] / opt['cpu']:.0%} of the compile's CPU time), spread "
+              "over XLA's codegen threads; no kernel dominates (the median and the 90th percentile above): the compile "
+              "time follows the number of kernels the step needs, XLA's CPU back end compiling each fusion on its own."]
+    return "\n".join(lines) + "\n"
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--before", help="an earlier revision measured side by side")
+    parser.add_argument("--repeats", type=int, default=REPEATS, help="fresh processes per tree (the fastest is kept)")
+    parser.add_argument("--out", default=os.path.join(HERE, "results"))
+    parser.add_argument("--child", help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.child:
+        with open(args.child, "w") as fh:
+            json.dump(measure(), fh)
+        return
+    root = os.path.dirname(HERE)
+    runs = collections.defaultdict(list)
+    with tempfile.TemporaryDirectory() as scratch:
+        trees = {"this tree": root}
+        if args.before:
+            trees = {f"before ({args.before})": os.path.join(scratch, "before"), **trees}
+            subprocess.run(["git", "-C", root, "worktree", "add", "--detach", "-q", trees[next(iter(trees))],
+                            args.before], check=True)
+        try:
+            for _ in range(args.repeats):  # interleaved: before, this tree, before, ...
+                for label, tree in trees.items():
+                    runs[label].append(measured_in_child(tree))
+        finally:
+            if args.before:
+                subprocess.run(["git", "-C", root, "worktree", "remove", "--force", trees[next(iter(trees))]], check=True)
+    results = {label: fastest(r) for label, r in runs.items()}
+    command = ("python benchmarks/compile_profile.py" + (f" --before {args.before}" if args.before else "")
+               + (f" --repeats {args.repeats}" if args.repeats != REPEATS else ""))
+    os.makedirs(args.out, exist_ok=True)
+    with open(os.path.join(args.out, "compile_profile.md"), "w") as fh:
+        fh.write(report(results, command))
+    with open(os.path.join(args.out, "compile_profile.json"), "w") as fh:
+        json.dump(dict(date=datetime.datetime.now().isoformat(timespec="seconds"), machine=platform.node(),
+                       command=command, results=results), fh, indent=1)
+    print(report(results, command))
+
+
+if __name__ == "__main__":
+    main()
