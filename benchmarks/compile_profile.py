@@ -11,7 +11,9 @@ This process has no compilation cache.
    quick options (``compilation.QUICK``, ``Numerics(optimise=False)``): wall and CPU seconds, and
    the phases from XLA's own trace events (``jax.profiler``, no Python tracer): the HLO passes,
    the emission of the kernels (one thread) and the code generation of the kernels (XLA's codegen
-   threads, one per core), with the number of kernels and the CPU milliseconds per kernel.
+   threads, one per core), with the number of kernels and the CPU milliseconds per kernel;
+3. XLA's options tried on it (``OPTION_SETS``: the emitters, LLVM's optimisation level, its expensive
+   passes, the split of the code generation): compile against step time, in one process.
 
 With ``--before REV`` the same measurements of that revision (checked out with ``git worktree``) run
 too, each tree in its own fresh processes, interleaved (``--repeats`` per tree; the process with the
@@ -46,6 +48,16 @@ from jaxves import compilation, driver, fieldmodel, presets, solver  # noqa: E40
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPEATS = 3
+#: XLA options tried on the stepping program (section 3): the compile against the step time
+OPTION_SETS = (("optimised (what simulate uses)", None),
+               ("quick (Numerics(optimise=False))", compilation.QUICK),
+               ("loop emitters, LLVM -O3", {"xla_cpu_use_fusion_emitters": False}),
+               ("loop emitters, LLVM -O2", {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 2}),
+               ("fusion emitters, LLVM -O2", {"xla_backend_optimization_level": 2}),
+               ("fusion emitters, LLVM -O1", {"xla_backend_optimization_level": 1}),
+               ("no expensive LLVM passes", {"xla_llvm_disable_expensive_passes": True}),
+               ("codegen split in 8", {"xla_cpu_parallel_codegen_split_count": 8}))
+ROUNDS = 5
 T_END, N, DT, CHUNK, FRAMES = 44.0, 24, 0.05, 200, 25
 #: parts of the step, by the first of these functions found on an operation's call stack (innermost first)
 PARTS = (("ring kernels", ("_u_integrals", "_stokes_single_parts", "_laplace_double", "stokes_double_components")),
@@ -144,23 +156,47 @@ def compile_profile(lowered, options) -> dict:
     return result
 
 
-def measure() -> dict:
-    """This process's measurements (parts, lowering, compiles) of the jaxves it imports."""
+def measure(with_options: bool) -> dict:
+    """This process's measurements (parts, lowering, compiles; with_options: ``options_tried``) of the
+    jaxves it imports."""
     inputs = first_chunk()
     start = time.perf_counter()
-    lowered = solver.advance.lower(*inputs).lowered  # equinox's Lowered wraps JAX's
+    staged = solver.advance.lower(*inputs)  # equinox's Lowered (called with the chunk's arguments)
+    lowered = staged.lowered  # JAX's
     lowering = time.perf_counter() - start
     compiles = {label: compile_profile(lowered, options)
                 for label, options in (("optimised", compilation.options(False)), ("quick", compilation.QUICK))}
-    return dict(parts=parts_of(lowered), trace_and_lower=lowering, compiles=compiles)
+    return dict(parts=parts_of(lowered), trace_and_lower=lowering, compiles=compiles,
+                options=options_tried(staged, inputs) if with_options else None)
 
 
-def measured_in_child(tree: str) -> dict:
-    """``measure()`` in a fresh process that imports the jaxves of ``tree``."""
+def options_tried(staged, inputs) -> dict:
+    """Per OPTION_SETS entry (on top of the optimised options, QUICK alone): XLA's compile (wall s) and
+    the step time (ms per step, the fastest of ROUNDS runs of the chunk, the sets taking turns)."""
+    wide = compilation.options(False) or {}
+    programs, compile_s = {}, {}
+    for label, extra in OPTION_SETS:
+        options = extra if extra is compilation.QUICK else {**wide, **(extra or {})}
+        jax.clear_caches()  # a set compiled before (section 2) is compiled again
+        start = time.perf_counter()
+        programs[label] = staged.compile(compiler_options=options)
+        compile_s[label] = time.perf_counter() - start
+    step_ms = {label: np.inf for label in programs}
+    for _ in range(ROUNDS):
+        for label, program in programs.items():
+            start = time.perf_counter()
+            jax.block_until_ready(program(*inputs))
+            step_ms[label] = min(step_ms[label], 1e3 * (time.perf_counter() - start) / CHUNK)
+    return {label: dict(compile=compile_s[label], step_ms=step_ms[label]) for label in programs}
+
+
+def measured_in_child(tree: str, with_options: bool = False) -> dict:
+    """``measure(with_options)`` in a fresh process that imports the jaxves of ``tree``."""
     with tempfile.TemporaryDirectory() as scratch:
         out = os.path.join(scratch, "result.json")
         env = dict(os.environ, PYTHONPATH=tree)
-        subprocess.run([sys.executable, os.path.abspath(__file__), "--child", out], check=True, env=env, cwd=tree)
+        subprocess.run([sys.executable, os.path.abspath(__file__), "--child", out]
+                       + (["--with-options"] if with_options else []), check=True, env=env, cwd=tree)
         with open(out) as fh:
             return json.load(fh)
 
@@ -196,6 +232,16 @@ def report(results: dict, command: str) -> str:
             lines.append(f"| {tree} | {label} | {c['wall']:.2f} | {c['cpu']:.2f} | {c['hlo_passes']:.2f} | "
                          f"{c['emission']:.2f} | {c['codegen_cpu']:.2f} | {c['kernels']} | "
                          f"{c['kernel_ms_median']:.1f}, {c['kernel_ms_p90']:.1f} | {c['fusions']} |")
+    tried = results[labels[-1]]["options"]
+    base = tried[OPTION_SETS[0][0]]
+    lines += ["", "## 3. XLA's options: compile against step time (this tree, one process)", "",
+              f"Each set on top of the optimised options (the quick set alone), compiled after clearing JAX's caches; "
+              f"the step time is the fastest of {ROUNDS} runs of the {CHUNK}-step chunk, the sets taking turns.", "",
+              "| options | XLA compile, wall s | ms per step | compile / optimised | step / optimised |",
+              "|---|---|---|---|---|"]
+    for label, t in tried.items():
+        lines.append(f"| {label} | {t['compile']:.2f} | {t['step_ms']:.3f} | {t['compile'] / base['compile']:.2f} | "
+                     f"{t['step_ms'] / base['step_ms']:.2f} |")
     opt = results[labels[-1]]["compiles"]["optimised"]
     lines += ["", f"Optimised ({labels[-1]}), the code generation of {opt['kernels']} kernels takes "
               f"{opt['codegen_cpu']:.2f} CPU s ({opt['codegen_cpu'] / opt['cpu']:.0%} of the compile's CPU time), spread "
@@ -210,10 +256,11 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=REPEATS, help="fresh processes per tree (the fastest is kept)")
     parser.add_argument("--out", default=os.path.join(HERE, "results"))
     parser.add_argument("--child", help=argparse.SUPPRESS)
+    parser.add_argument("--with-options", action="store_true", help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     if args.child:
         with open(args.child, "w") as fh:
-            json.dump(measure(), fh)
+            json.dump(measure(args.with_options), fh)
         return
     root = os.path.dirname(HERE)
     runs = collections.defaultdict(list)
@@ -227,10 +274,12 @@ def main(argv=None):
             for _ in range(args.repeats):  # interleaved: before, this tree, before, ...
                 for label, tree in trees.items():
                     runs[label].append(measured_in_child(tree))
+            options = measured_in_child(root, with_options=True)["options"]
         finally:
             if args.before:
                 subprocess.run(["git", "-C", root, "worktree", "remove", "--force", trees[next(iter(trees))]], check=True)
     results = {label: fastest(r) for label, r in runs.items()}
+    results["this tree"]["options"] = options
     command = ("python benchmarks/compile_profile.py" + (f" --before {args.before}" if args.before else "")
                + (f" --repeats {args.repeats}" if args.repeats != REPEATS else ""))
     os.makedirs(args.out, exist_ok=True)
