@@ -1,7 +1,8 @@
 """Speed, side by side: this working tree against an earlier revision, in one run.
 
 Both trees run the same measurements in fresh subprocesses, interleaved (before,
-after, before, after: the faster of the two repeats is kept), each importing its
+after, before, after: the fastest of the repeats is kept; ``--fresh-repeats`` of the
+fresh process, which this VM's speed changes most, ``--repeats`` of the rest), each importing its
 own jaxves (the revision is checked out with ``git worktree`` in a temporary
 folder):
 
@@ -194,10 +195,10 @@ def best(runs, key):
     return min(runs, key=lambda r: r[key])
 
 
-def measure(trees, repeats, scratch):
+def measure(trees, repeats, fresh_repeats, scratch):
     results = {label: dict(fresh=[], step=[], sweep=[]) for label in trees}
     for kind in ("fresh", "step", "sweep"):
-        for k in range(repeats):
+        for k in range(fresh_repeats if kind == "fresh" else repeats):
             for label, tree in trees.items():
                 out_dir = os.path.join(scratch, f"{label}-{kind}-{k}")
                 os.makedirs(out_dir)
@@ -205,7 +206,7 @@ def measure(trees, repeats, scratch):
                 print(f"{label} {kind} {k}: {json.dumps(results[label][kind][-1])[:300]}", flush=True)
     for kind in AFTER_KINDS:
         results["after"][kind] = []
-        for k in range(repeats):
+        for k in range(fresh_repeats if kind == "fresh-quick" else repeats):
             out_dir = os.path.join(scratch, f"after-{kind}-{k}")
             os.makedirs(out_dir)
             results["after"][kind].append(run_child(trees["after"], kind, out_dir))
@@ -229,8 +230,9 @@ def report(results, before, command):
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     lines = [f"# Speed: {before} (before) against this tree (after), side by side ({stamp})", "",
              f"Command: `{command}` on {platform.node()} ({os.cpu_count()} cores, {platform.machine()}); "
-             "each measurement in fresh subprocesses, interleaved, the faster of "
-             f"{len(b['fresh'])} repeats. CPU = process time, wall = elapsed.", "",
+             "each measurement in fresh subprocesses, interleaved, the fastest of "
+             f"{len(b['fresh'])} repeats (fresh process) or {len(b['step'])} (the rest). CPU = process time, "
+             "wall = elapsed.", "",
              "## 1. A fresh process: UP(t_m), n = 24, dt = 0.05, to t = 44, no compilation cache", ""]
     rows = [["", "before", "after", "after / before"]]
     for key, name in (("process_wall", "Python start to result, wall s"), ("shape", "stress-free shape, wall s"),
@@ -317,6 +319,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--before", default="e348a73", help="git revision to compare with")
     parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--fresh-repeats", type=int, default=5)
     parser.add_argument("--out", default=os.path.join(HERE, "results", "speed"))
     parser.add_argument("--child", choices=("fresh", "step", "sweep") + AFTER_KINDS)
     parser.add_argument("--out-dir")
@@ -328,7 +331,7 @@ def main(argv=None):
         before_tree = os.path.join(scratch, "before")
         subprocess.run(["git", "-C", ROOT, "worktree", "add", "--detach", "-q", before_tree, args.before], check=True)
         try:
-            results = measure(dict(before=before_tree, after=ROOT), args.repeats, scratch)
+            results = measure(dict(before=before_tree, after=ROOT), args.repeats, args.fresh_repeats, scratch)
         finally:
             subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", before_tree], check=True)
     text = report(results, args.before, command.strip())
