@@ -43,7 +43,7 @@ multiplier by least squares). Below nu = 0.75 the spheroid is a poor guess
 from 0.75 in 12 equal steps (secant predictor, 3 Newton corrections each); a
 traced nu (jit, vmap, grad) takes the same fixed-length loop, which for
 nu >= 0.75 simply iterates Newton at nu. A concrete nu >= 0.75 skips it: a smaller
-program (the solve's XLA compile 0.77 -> 0.60 s, benchmarks/results/speed.md, section 1),
+program (the solve's XLA compile 0.77 -> 0.60 s, benchmarks/results/speed_23a49db.md, section 1),
 whose Newton solve converges from the spheroid in at most 8 steps to the same minimiser
 (tests/test_shapes.py). The final
 solve is ``optimistix.root_find`` with ``optimistix.Newton`` to the tolerance,

@@ -8,7 +8,8 @@ r and radial vector components extend as **odd** functions (they vanish on the
 axis). On the 2n-point periodic extension, every operation below is a
 trigonometric (Fourier) operation, hence spectrally accurate for smooth shapes:
 this is the sine/cosine series r = sum a_k sin(k alpha), z = sum b_k cos(k alpha)
-of the generating curve (``jaxves.geometry``), evaluated through the FFT.
+of the generating curve (``jaxves.geometry``), evaluated through the FFT or, between the
+nodes, through its real coefficients (``series_matrix``, cached per n).
 
 Parity is passed as ``odd=True/False``. Functions are pure and jittable.
 """
@@ -46,9 +47,9 @@ def derivative(f, odd: bool, order: int = 1):
     Multiplies the Fourier coefficients by (i k)^order; the Nyquist mode is dropped for
     odd orders (its derivative vanishes at the nodes). Up to n = MATRIX_DERIVATIVE_MAX_N
     as one dense matrix on the node values (``derivative_matrix``: one operation of the
-    compiled step instead of the FFT pair and the extension, and cheaper at these sizes,
-    benchmarks/results/speed.md); above it by the FFT (O(n log n), and half the matrix's
-    round-off in second derivatives at n = 128: 4e-13 against 6e-13 relative).
+    compiled step instead of the FFT pair and the extension); above it by the FFT (O(n log n),
+    and half the matrix's round-off in second derivatives at n = 128: 4e-13 against 6e-13
+    relative).
     """
     n = f.shape[-1] - 1
     if n <= MATRIX_DERIVATIVE_MAX_N:
