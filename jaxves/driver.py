@@ -21,10 +21,11 @@ from ._checks import check_range, require_x64
 from .config import Numerics, Physics
 from .diagnostics import Result
 from .geometry import Shape, reduced_volume
-from .integrate import STATUS_MESSAGES, STATUS_OK, make_step
+from .integrate import STATUS_MESSAGES, STATUS_OK, initial_state, make_step
 from .progress import ProgressBar
 from .shapes import initial_shape
-from .solver import advance, advance_adaptive, field_drive, plan_steps, prepare, start_fields, step_ramp
+from .solver import (advance, advance_adaptive, field_drive, plan_steps, prepare, start_fields, start_history,
+                     step_ramp)
 
 __all__ = ["simulate", "SimulationError", "frame_times"]
 
@@ -68,6 +69,13 @@ def _start(stepper, shape, level):
     state, hist, fields = start_fields(stepper, shape, level)
     scalars = outputs.scalars(shape.r, shape.z, state.phi, level, state.log_pores, stepper.physics.poration)
     return state, hist, fields, scalars, reduced_volume(shape)
+
+
+def _start_structure(shape, fields):
+    """The t = 0 state and its history from ``fields`` (the start's node fields): what ``_start`` returns
+    first, without its electrostatics (``jax.eval_shape`` of it gives their shapes and types cheaply)."""
+    state = initial_state(shape)
+    return state, start_history(state, fields)
 
 
 def _checked(shape, physics, numerics, t_end):
@@ -135,9 +143,11 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         level0 = jnp.asarray(levels[0])
     times = frame_times(t_end, save_every)
     steps_per_chunk, frames_per_chunk = int(steps_per_chunk), int(frames_per_chunk)
-    # the first chunk's program compiles on another core while the start is computed (on blank inputs)
+    # the first chunk's program compiles on another core while the start is computed (on blank inputs of
+    # the start's shapes and types: the t = 0 state and its history, without the electrostatics)
+    nodes = jax.ShapeDtypeStruct((len(outputs.NODES), numerics.n + 1), jnp.float64)
     blank_state, blank_hist = (jax.tree.map(lambda s: np.zeros(s.shape, s.dtype), x)
-                               for x in jax.eval_shape(_start, stepper, shape, level0)[:2])
+                               for x in jax.eval_shape(_start_structure, shape, nodes))
     if numerics.adaptive:
         lim, slots = adaptive.limits(pulse_steps, numerics), _adaptive_slots(numerics, save_every, frames_per_chunk)
         first = (_adaptive_chunk,) + _adaptive_chunk_inputs(stepper, pulse_steps, lim, blank_state, blank_hist, None,

@@ -184,8 +184,12 @@ def start_fields(stepper, shape: Shape, level):
     est = electric.solve_with_rule(shape, state.phi, level, stepper.physics, stepper.rule)
     fields = jnp.stack([shape.r, shape.z, state.phi, jnp.full_like(shape.r, jnp.nan), est.tau_n, est.tau_t,
                         state.log_pores])
-    hist = History(t_prev=state.t, t_now=state.t, prev=fields, now=fields, quadratic=jnp.asarray(False))
-    return state, hist, fields
+    return state, start_history(state, fields), fields
+
+
+def start_history(state: State, fields) -> History:
+    """The history at t = 0: both step ends are the start's fields (no three-point interpolant yet)."""
+    return History(t_prev=state.t, t_now=state.t, prev=fields, now=fields, quadratic=jnp.asarray(False))
 
 
 def _weights(ts, hist: History, t1, quadratic):
