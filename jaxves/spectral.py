@@ -105,7 +105,7 @@ def _real_coefficients(f, odd: bool):
     return f @ jnp.asarray(series_matrix(f.shape[-1] - 1, odd).T)
 
 
-#: d^j/dx^j of cos x as a function of x, j = 0..3 (the derivatives of sin x are those of cos x one on)
+#: d^j/dx^j of cos x, j = 0..3; sin x is the third, so the q-th derivative of sin x is entry (q - 1) mod 4
 _COS_DERIVATIVES = (jnp.cos, lambda x: -jnp.sin(x), lambda x: -jnp.cos(x), jnp.sin)
 
 
