@@ -115,10 +115,11 @@ def measure_case(n: int, symmetry: str) -> dict:
     system, rhs, velocity = captured_system(n, symmetry)
     exact = np.linalg.solve(system, rhs)
     a, b = jnp.asarray(system), jnp.asarray(rhs)
-    programs = {label: looped(solve) for label, solve in solvers(velocity).items()}
+    ways = solvers(velocity)
+    programs = {label: looped(solve) for label, solve in ways.items()}
     errors = {}
     for label, program in programs.items():
-        errors[label] = float(np.max(np.abs(np.asarray(solvers(velocity)[label](a, b)) - exact)) / np.max(np.abs(exact)))
+        errors[label] = float(np.max(np.abs(np.asarray(ways[label](a, b)) - exact)) / np.max(np.abs(exact)))
         jax.block_until_ready(program(a, b))  # compile
     times = {label: [] for label in programs}
     for _ in range(ROUNDS):

@@ -222,8 +222,9 @@ def _save_step(stepper, save, hist: History, state_before: State, state: State, 
     new = out.fields
     now = jnp.where(jnp.isnan(hist.now), new, hist.now)  # the tension is not known at t = 0
     prev = jnp.where(jnp.isnan(hist.prev), now, hist.prev)
-    prev, now = jax.lax.cond(out.relabelled, lambda h: relabelled_history(stepper, h, out.angles), lambda h: h,
-                             jnp.stack([prev, now]))
+    # both step ends relabelled in one call, stacked only where the step relabelled
+    prev, now = jax.lax.cond(out.relabelled, lambda h: tuple(relabelled_history(stepper, jnp.stack(h), out.angles)),
+                             lambda h: h, (prev, now))
     values = w_prev[:, None, None] * prev + w_now[:, None, None] * now + w_new[:, None, None] * new
     rows = jnp.where(inside[:, None, None], values, rows)
     row_levels = jnp.where(inside, level, row_levels)
