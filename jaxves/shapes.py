@@ -42,14 +42,20 @@ multiplier by least squares). Below nu = 0.75 the spheroid is a poor guess
 (the oblate minimisers become discocytes), so the solution is continued in nu
 from 0.75 in 12 equal steps (secant predictor, 3 Newton corrections each); a
 traced nu (jit, vmap, grad) takes the same fixed-length loop, which for
-nu >= 0.75 simply iterates Newton at nu. A concrete nu >= 0.75 skips it: a smaller
-program (the solve's XLA compile 0.77 -> 0.60 s, benchmarks/results/speed_23a49db.md, section 1),
-whose Newton solve converges from the spheroid in at most 8 steps to the same minimiser
-(tests/test_shapes.py). The final
+nu >= 0.75 simply iterates Newton at nu. The final
 solve is ``optimistix.root_find`` with ``optimistix.Newton`` to the tolerance,
 differentiated implicitly (``optimistix.ImplicitAdjoint``), so the shape and
 the energy are differentiable with respect to nu (``jax.grad``, ``jax.jit``).
-The compiled solver is cached per (M, quadrature size, branch, tolerance, continuation).
+The compiled solver is cached per (M, quadrature size, branch, tolerance).
+
+A concrete nu >= 0.75 needs no continuation and no derivatives with respect to
+nu: it is solved in numpy (``_solve_numpy``), with no program to compile (the
+JAX solve's tracing and compile took ~1.2 s of a fresh process). Newton from the
+spheroid guess converges in at most 8 steps; its gradients are exact by complex
+steps (Squire & Trapp 1998: d f / d c_k = Im f(c + i h e_k) / h, no difference
+taken), its Jacobian central differences of them. It finds the JAX solve's
+minimiser to ~1e-14 in the coefficients (tests/test_shapes.py), and samples the
+Shape in numpy too.
 Diagnostics (KKT residual, convergence flag, the smallest eigenvalue of the
 Hessian of the Lagrangian on the constraint's tangent space, sign of c_1) are
 checked after the solve: RuntimeError if Newton failed, or found a stationary
@@ -70,7 +76,6 @@ import equinox as eqx
 import jax
 import jax.numpy as jnp
 import numpy as np
-import optimistix as optx
 
 from . import compilation
 from ._checks import check_range, is_concrete, require_x64
@@ -155,14 +160,16 @@ class _Model(eqx.Module):
         self.sin_k = np.sin(arg)
         self.dsin_k = 2.0 * np.pi * k[None, :] * np.cos(arg)
 
-    def parts(self, c):
-        psi = np.pi * self.sigma + self.sin_k @ c
-        dpsi = np.pi + self.dsin_k @ c
-        sin_psi = jnp.sin(psi)
-        rho = self.cumint @ jnp.cos(psi)
-        energy = 0.25 * jnp.sum(self.weights * (dpsi + sin_psi / rho) ** 2 * rho)
-        area = 4.0 * np.pi * jnp.sum(self.weights * rho)
-        volume = 2.0 * np.pi * jnp.sum(self.weights * rho**2 * sin_psi)
+    def parts(self, c, xp=jnp):
+        """(E, A, V) of the coefficients c (..., M), each of shape c.shape[:-1]; xp: jax.numpy, or numpy
+        (complex c: the complex-step derivatives of ``gradients_by_complex_step``)."""
+        psi = np.pi * self.sigma + c @ self.sin_k.T
+        dpsi = np.pi + c @ self.dsin_k.T
+        sin_psi = xp.sin(psi)
+        rho = xp.cos(psi) @ self.cumint.T
+        energy = 0.25 * xp.sum(self.weights * (dpsi + sin_psi / rho) ** 2 * rho, axis=-1)
+        area = 4.0 * np.pi * xp.sum(self.weights * rho, axis=-1)
+        volume = 2.0 * np.pi * xp.sum(self.weights * rho**2 * sin_psi, axis=-1)
         return energy, area, volume
 
     def energy(self, c):
@@ -170,22 +177,42 @@ class _Model(eqx.Module):
 
     def reduced_volume(self, c):
         _, area, volume = self.parts(c)
-        return 3.0 * math.sqrt(4.0 * math.pi) * volume / area**1.5
+        return _REDUCED_VOLUME * volume / area**1.5
 
     def gradients(self, c):
         """Reduced volume, grad E and grad nu with one (vectorised) reverse pass."""
         values, pullback = jax.vjp(lambda c_: jnp.stack(self.parts(c_)), c)
         rows = jax.vmap(pullback)(jnp.eye(3, dtype=values.dtype))[0]  # (3, M): grad E, grad A, grad V
-        area, volume = values[1], values[2]
-        k = 3.0 * math.sqrt(4.0 * math.pi)
-        nu = k * volume / area**1.5
-        grad_nu = k * (rows[2] / area**1.5 - 1.5 * volume * rows[1] / area**2.5)
-        return nu, rows[0], grad_nu
+        return _constraint_gradients(values, rows)
 
-    def kkt(self, y, nu0):
-        c, lam = y[:-1], y[-1]
-        nu, grad_e, grad_nu = self.gradients(c)
-        return jnp.concatenate([grad_e - lam * grad_nu, (nu - nu0)[None]])
+    def gradients_by_complex_step(self, c):
+        """``gradients`` in numpy for real c (..., M), by complex steps: d f / d c_k = Im f(c + i h e_k) / h
+        to round-off for the analytic (E, A, V) (no difference is taken; Squire & Trapp, SIAM Rev. 40, 110,
+        1998), h = 1e-100."""
+        h = 1e-100
+        probes = self.parts(c[..., None, :] + 1j * h * np.eye(c.shape[-1]), xp=np)  # each (..., M)
+        values = np.stack([p[..., 0].real for p in probes])
+        rows = np.stack([p.imag / h for p in probes])  # (3, ..., M)
+        return _constraint_gradients(values, rows)
+
+    def kkt(self, y, nu0, gradients=None):
+        """grad E - lambda grad nu and nu - nu0 at y = (c, lambda) (..., M + 1); ``gradients`` a method
+        (c -> (nu, grad E, grad nu)): ``gradients`` (JAX, the default) or ``gradients_by_complex_step``."""
+        c, lam = y[..., :-1], y[..., -1:]
+        nu, grad_e, grad_nu = (gradients or self.gradients)(c)
+        xp = jnp if gradients is None else np
+        return xp.concatenate([grad_e - lam * grad_nu, (nu - nu0)[..., None]], axis=-1)
+
+
+_REDUCED_VOLUME = 3.0 * math.sqrt(4.0 * math.pi)  # nu = this V / A^(3/2)
+
+
+def _constraint_gradients(values, rows):
+    """(nu, grad E, grad nu) from (E, A, V) and their gradients rows (3, ..., M)."""
+    area, volume = values[1][..., None], values[2][..., None]
+    nu = _REDUCED_VOLUME * values[2] / values[1] ** 1.5
+    grad_nu = _REDUCED_VOLUME * (rows[2] / area**1.5 - 1.5 * volume * rows[1] / area**2.5)
+    return nu, rows[0], grad_nu
 
 
 # --------------------------------------------------------------------------
@@ -202,7 +229,7 @@ def spheroid_reduced_volume(q):
     oblate_factor = jnp.where(small, 1.0, (1.0 - es**2) * jnp.arctanh(es) / es)
     area = 2.0 * np.pi * (1.0 + jnp.where(q >= 1.0, prolate_factor, oblate_factor))
     volume = 4.0 / 3.0 * np.pi * q
-    return 3.0 * math.sqrt(4.0 * math.pi) * volume / area**1.5
+    return _REDUCED_VOLUME * volume / area**1.5
 
 
 def _spheroid_aspect(nu, branch: str):
@@ -222,20 +249,21 @@ def _spheroid_aspect(nu, branch: str):
     return jnp.exp(0.5 * (a + b))
 
 
-def _spheroid_coefficients(q, m: int, nquad: int = 256):
-    """Sine coefficients c_k of psi(sigma) - pi sigma for the spheroid x^2 + z^2/q^2 = 1."""
+def _spheroid_coefficients(q, m: int, nquad: int = 256, xp=jnp):
+    """Sine coefficients c_k of psi(sigma) - pi sigma for the spheroid x^2 + z^2/q^2 = 1 (xp: jax.numpy
+    or numpy)."""
     tq, wq, cum = _half_quadrature(nquad)  # nodes on [0, 1/2] -> t = pi tq in [0, pi/2]
     t = np.pi * tq
     w = np.pi * wq
     cum = np.pi * cum
-    speed = jnp.sqrt(np.cos(t) ** 2 + q**2 * np.sin(t) ** 2)  # ds/dt
+    speed = xp.sqrt(np.cos(t) ** 2 + q**2 * np.sin(t) ** 2)  # ds/dt
     s = cum @ speed
-    total = 2.0 * jnp.sum(w * speed)
+    total = 2.0 * xp.sum(w * speed)
     sig = s / total
-    psi = jnp.arctan2(q * np.sin(t), np.cos(t))
+    psi = xp.arctan2(q * np.sin(t), np.cos(t))
     g = psi - np.pi * sig
     k = np.arange(1, m + 1)
-    return 4.0 * jnp.sum((w * g * speed / total)[:, None] * jnp.sin(2.0 * np.pi * sig[:, None] * k[None, :]), axis=0)
+    return 4.0 * xp.sum((w * g * speed / total)[:, None] * xp.sin(2.0 * np.pi * sig[:, None] * k[None, :]), axis=0)
 
 
 # --------------------------------------------------------------------------
@@ -249,7 +277,7 @@ class StressFreeSolution(eqx.Module):
     energy: E / (8 pi kappa) of the minimiser.
     reduced_volume: nu of the solution (= the requested nu to ~1e-15).
     residual: max |KKT residual| at the returned point.
-    converged: the final Newton solve (optimistix) reported success.
+    converged: the final Newton solve (optimistix, or the numpy Newton) reported success.
     num_steps: Newton steps of the final solve.
     min_curvature: smallest eigenvalue of the Hessian of the Lagrangian
         restricted to the tangent space of the constraint (> 0: strict local
@@ -268,23 +296,59 @@ class StressFreeSolution(eqx.Module):
     lead_coefficient: jax.Array
 
 
-def _reduced_hessian_min_eig(kkt_jacobian):
+def _reduced_hessian_min_eig(kkt_jacobian, xp=jnp):
     """Smallest eigenvalue of the Lagrangian's Hessian on the tangent space of nu(c) = const.
 
-    The KKT Jacobian is [[H_E - lambda H_nu, -grad nu], [grad nu^T, 0]].
+    The KKT Jacobian is [[H_E - lambda H_nu, -grad nu], [grad nu^T, 0]] (xp: jax.numpy or numpy).
     """
     hess = kkt_jacobian[:-1, :-1]
     hess = 0.5 * (hess + hess.T)
     g = kkt_jacobian[-1, :-1]
-    qmat, _ = jnp.linalg.qr(g[:, None], mode="complete")
+    qmat, _ = xp.linalg.qr(g[:, None], mode="complete")
     z = qmat[:, 1:]
-    return jnp.min(jnp.linalg.eigvalsh(z.T @ hess @ z))
+    return xp.min(xp.linalg.eigvalsh(z.T @ hess @ z))
+
+
+#: step of the central differences of the complex-step gradients that make the numpy Newton's Jacobian
+#: (its error ~ h^2 times third derivatives + eps / h, ~1e-10 relative: Newton still converges in a few
+#: steps, to the root that the exact gradients define)
+_HESSIAN_STEP = 1e-5
+
+
+def _solve_numpy(model: _Model, branch: str, tol: float, nu) -> StressFreeSolution:
+    """``_solver``'s solve for a concrete nu >= _CONTINUATION_START, in numpy: Newton from the spheroid guess
+    on the KKT system with exact (complex-step) gradients and a central-difference Jacobian of them. It
+    compiles no program (a fresh process saves the ~1 s of tracing and compiling the JAX solve) and finds
+    the same minimiser (tests/test_shapes.py)."""
+    nu = float(nu)
+    m = model.sin_k.shape[1]
+    grads = model.gradients_by_complex_step
+    c0 = _spheroid_coefficients(spheroid_aspect_ratio(nu, branch), m, xp=np)
+    _, ge, gn = grads(c0)
+    y = np.append(c0, np.dot(ge, gn) / np.dot(gn, gn))
+    shifts = _HESSIAN_STEP * np.eye(m + 1)
+    converged, steps = False, 0
+    while not converged and steps < _MAX_NEWTON_STEPS:
+        residual = model.kkt(y, nu, grads)
+        jac = (model.kkt(y + shifts, nu, grads) - model.kkt(y - shifts, nu, grads)).T / (2.0 * _HESSIAN_STEP)
+        step = np.linalg.solve(jac, residual)
+        y, steps = y - step, steps + 1
+        converged = bool(np.all(np.abs(step) <= tol * (1.0 + np.abs(y))))
+    energy, area, volume = model.parts(y[:-1], xp=np)
+    return StressFreeSolution(
+        coefficients=y[:-1], multiplier=y[-1], energy=energy, reduced_volume=_REDUCED_VOLUME * volume / area**1.5,
+        residual=np.max(np.abs(model.kkt(y, nu, grads))), converged=np.asarray(converged),
+        num_steps=np.asarray(steps), min_curvature=_reduced_hessian_min_eig(jac, xp=np), lead_coefficient=y[0])
 
 
 @functools.lru_cache(maxsize=None)
 def _solver(m: int, q: int, branch: str, tol: float, continued: bool = True):
-    """Jitted solve nu -> StressFreeSolution for static sizes (cached); without ``continued``, for
-    nu >= _CONTINUATION_START only (Newton from the spheroid guess, no continuation)."""
+    """The solve nu -> StressFreeSolution for static sizes (cached): with ``continued`` jitted JAX (any nu,
+    traced too: differentiable), without it ``_solve_numpy`` (a concrete nu >= _CONTINUATION_START)."""
+    if not continued:
+        return functools.partial(_solve_numpy, _Model(m, q), branch, tol)
+    import optimistix as optx  # here, not at import: a process whose shapes are all numpy solves skips its ~0.15 s
+
     model = _Model(m, q)
     newton = optx.Newton(rtol=tol, atol=tol)
 
@@ -315,12 +379,9 @@ def _solver(m: int, q: int, branch: str, tol: float, continued: bool = True):
             y_new, jac, _ = jax.lax.fori_loop(0, _CORRECTIONS, newton_step, (pred, jac, nu_next))
             return (y_new, y, nu_next, nu_prev, jac), None
 
-        if continued:
-            fracs = jnp.arange(0, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
-            init = (y0, y0, nu_start, nu_start, jnp.zeros((m + 1, m + 1)))
-            (y_cont, _, _, _, jac_last), _ = jax.lax.scan(continuation, init, fracs)
-        else:
-            y_cont, jac_last = y0, None
+        fracs = jnp.arange(0, _CONTINUATION_STEPS + 1) / _CONTINUATION_STEPS
+        init = (y0, y0, nu_start, nu_start, jnp.zeros((m + 1, m + 1)))
+        (y_cont, _, _, _, jac_last), _ = jax.lax.scan(continuation, init, fracs)
         y_cont = jax.lax.stop_gradient(y_cont)
         # final solve through optimistix: Newton to tolerance, implicit differentiation w.r.t. nu
         final = optx.root_find(model.kkt, newton, y_cont, args=nu, max_steps=_MAX_NEWTON_STEPS, throw=False,
@@ -329,8 +390,6 @@ def _solver(m: int, q: int, branch: str, tol: float, continued: bool = True):
         c, lam = y[:-1], y[-1]
         y_ng = jax.lax.stop_gradient(y)
         residual = jnp.max(jnp.abs(model.kkt(y_ng, jax.lax.stop_gradient(nu))))
-        if jac_last is None:
-            jac_last = jax.jacfwd(model.kkt)(y_ng, nu_c)
         return StressFreeSolution(
             coefficients=c,
             multiplier=lam,
@@ -348,8 +407,8 @@ def _solver(m: int, q: int, branch: str, tol: float, continued: bool = True):
 
 
 @functools.lru_cache(maxsize=None)
-def _sampler(m: int, q: int, n: int):
-    """Jitted c -> (r, z) at sigma_j = j / n, unit volume, equator at z = 0 (cached)."""
+def _sampling(m: int, q: int, n: int):
+    """c -> (r, z) at sigma_j = j / n, unit volume, equator at z = 0, in xp (jax.numpy or numpy; cached)."""
     model = _Model(m, q)
     x, w = np.polynomial.legendre.leggauss(q)
     x01, w01 = (x + 1.0) / 2.0, w / 2.0  # Gauss-Legendre on [0, 1]
@@ -361,19 +420,22 @@ def _sampler(m: int, q: int, n: int):
     s_z = sig[:, None] + (0.5 - sig[:, None]) * x01[None, :]
     sin_r = np.sin(2.0 * np.pi * s_r[..., None] * k)
     sin_z = np.sin(2.0 * np.pi * s_z[..., None] * k)
+    pole, equator = np.arange(half + 1) == 0, np.arange(half + 1) == half
 
-    def sample(c):
-        _, _, volume = model.parts(c)
+    def sample(c, xp=jnp):
+        _, _, volume = model.parts(c, xp)
         scale = (4.0 * np.pi / 3.0 / volume) ** (1.0 / 3.0)  # L giving unit volume
-        r_half = scale * sig * (jnp.cos(np.pi * s_r + sin_r @ c) @ w01)
-        z_half = scale * (0.5 - sig) * (jnp.sin(np.pi * s_z + sin_z @ c) @ w01)
-        r_half = r_half.at[0].set(0.0)
-        z_half = z_half.at[-1].set(0.0)
-        r = jnp.concatenate([r_half, r_half[-2::-1]])
-        z = jnp.concatenate([z_half, -z_half[-2::-1]])
-        return r, z
+        r_half = xp.where(pole, 0.0, scale * sig * (xp.cos(np.pi * s_r + sin_r @ c) @ w01))
+        z_half = xp.where(equator, 0.0, scale * (0.5 - sig) * (xp.sin(np.pi * s_z + sin_z @ c) @ w01))
+        return xp.concatenate([r_half, r_half[-2::-1]]), xp.concatenate([z_half, -z_half[-2::-1]])
 
-    return compilation.jit(sample, quick=True)
+    return sample
+
+
+@functools.lru_cache(maxsize=None)
+def _sampler(m: int, q: int, n: int):
+    """``_sampling`` jitted, for traced coefficients (cached)."""
+    return compilation.jit(_sampling(m, q, n), quick=True)
 
 
 # --------------------------------------------------------------------------
@@ -498,8 +560,12 @@ def solution_shape(solution: StressFreeSolution, n: int = 64) -> Shape:
     """The Shape of a ``solve_stress_free`` solution: unit volume, centred, n + 1 equal-arclength nodes."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % N_MULTIPLE:
         raise ValueError(f"n = {n!r} must be an integer multiple of {N_MULTIPLE} and >= {MIN_N}")
-    m = solution.coefficients.shape[-1]
-    r, z = _sampler(m, _default_quadrature(m), int(n))(solution.coefficients)
+    c = solution.coefficients
+    m = c.shape[-1]
+    if is_concrete(c):  # numpy: no compile
+        r, z = _sampling(m, _default_quadrature(m), int(n))(np.asarray(c), np)
+    else:
+        r, z = _sampler(m, _default_quadrature(m), int(n))(c)
     return Shape(r, z)
 
 
@@ -551,7 +617,7 @@ def spheroid_nu(q: float) -> float:
     else:
         e = math.sqrt(1.0 - q**2)
         area = 2.0 * math.pi * (1.0 + (1.0 - e**2) * math.atanh(e) / e)
-    return 3.0 * math.sqrt(4.0 * math.pi) * (4.0 / 3.0 * math.pi * q) / area**1.5
+    return _REDUCED_VOLUME * (4.0 / 3.0 * math.pi * q) / area**1.5
 
 
 def spheroid_aspect_ratio(nu: float, branch: str = "prolate") -> float:

@@ -195,17 +195,38 @@ def test_gradient_wrt_nu_under_jit():
 
 
 @pytest.mark.parametrize("branch", ["prolate", "oblate"])
-def test_spheroid_start_and_continuation_find_the_same_minimiser(branch):
-    """A concrete nu >= 0.75 is solved by Newton from the spheroid (no continuation loop), a traced
-    one through the continuation: the same coefficients, multiplier and curvature diagnostic to
-    round-off of the Newton solve (tol 1e-13), at both ends of that range."""
+def test_numpy_solve_and_continuation_find_the_same_minimiser(branch):
+    """A concrete nu >= 0.75 is solved in numpy by Newton from the spheroid (no continuation loop), a traced
+    one in JAX through the continuation: the same coefficients and multiplier to round-off of the Newton
+    solve (tol 1e-13), the curvature diagnostic to the central differences' 1e-10 of the numpy Jacobian,
+    at both ends of that range."""
     m, q = shapes._sizes(32, None)
     for nu in (0.76, 0.999):
         direct, continued = (shapes._solver(m, q, branch, 1e-13, flag)(nu) for flag in (False, True))
         assert bool(direct.converged) and int(direct.num_steps) <= 8
-        np.testing.assert_allclose(direct.coefficients, continued.coefficients, rtol=0, atol=1e-12)
-        assert float(direct.multiplier) == pytest.approx(float(continued.multiplier), rel=1e-11)
+        assert float(direct.residual) < 1e-14
+        np.testing.assert_allclose(direct.coefficients, continued.coefficients, rtol=0, atol=1e-13)
+        assert float(direct.multiplier) == pytest.approx(float(continued.multiplier), rel=1e-12)
         assert float(direct.min_curvature) == pytest.approx(float(continued.min_curvature), rel=1e-8)
+
+
+def test_concrete_stress_free_shape_compiles_nothing(caplog):
+    """stress_free_shape at a concrete nu >= 0.75 runs in numpy (no XLA compile: a fresh process saved the
+    ~1.2 s of the JAX solve's trace and compile, benchmarks/results/speed.md) and gives the shape of the
+    jitted, traced-nu path (continuation, optimistix, the jitted sampler) to 1e-13."""
+    import logging
+
+    jax.clear_caches()
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING, logger="jax"):
+            host = shapes.stress_free_shape(0.9, "prolate", n=32)
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    assert not [r for r in caplog.records if r.getMessage().startswith("Compiling")]
+    traced = jax.jit(lambda nu: shapes.stress_free_shape(nu, "prolate", n=32))(0.9)
+    np.testing.assert_allclose(host.r, traced.r, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(host.z, traced.z, rtol=0, atol=1e-13)
 
 
 def test_multiplier_is_energy_derivative_oblate():
