@@ -13,7 +13,10 @@ This process has no compilation cache.
    the emission of the kernels (one thread) and the code generation of the kernels (XLA's codegen
    threads, one per core), with the number of kernels and the CPU milliseconds per kernel;
 3. XLA's options tried on it (``OPTION_SETS``: the emitters, LLVM's optimisation level, its expensive
-   passes, the split of the code generation): compile against step time, in one process.
+   passes, the split of the code generation): compile against step time, in one process;
+4. the same program without the parts of the step that a run can switch off (``VARIANTS``: the
+   per-step scalars, the relabelling): how much of the compile the step's physics, its dense output
+   and its checks need on their own.
 
 With ``--before REV`` the same measurements of that revision (checked out with ``git worktree``) run
 too, each tree in its own fresh processes, interleaved (``--repeats`` per tree; the process with the
@@ -58,6 +61,12 @@ OPTION_SETS = (("optimised (what simulate uses)", None),
                ("no expensive LLVM passes", {"xla_llvm_disable_expensive_passes": True}),
                ("codegen split in 8", {"xla_cpu_parallel_codegen_split_count": 8}))
 ROUNDS = 5
+#: section 4: (label, Numerics keywords, whether the chunk records the per-step scalars)
+VARIANTS = (("the chunk as simulate compiles it", {}, True),
+            ("without the per-step scalars (record_steps=False)", {}, False),
+            ("without relabelling (Numerics(reparametrize=False))", dict(reparametrize=False), True),
+            ("without both", dict(reparametrize=False), False))
+VARIANT_COMPILES = 2  # compiles of each variant, the fastest kept
 T_END, N, DT, CHUNK, FRAMES = 44.0, 24, 0.05, 200, 25
 #: parts of the step, by the first of these functions found on an operation's call stack (innermost first)
 PARTS = (("ring kernels", ("_u_integrals", "_stokes_single_parts", "_laplace_double", "stokes_double_components")),
@@ -75,19 +84,22 @@ EMISSION = "ThunkEmitter::EmitEntryComputation"
 KERNEL = "TaskDispatcher::dispatch"
 
 
-def first_chunk():
-    """(advance, its arguments) of simulate's first chunk for UP(t_m) at n = 24, dt = 0.05."""
+def first_chunk(record_steps=True, **numerics):
+    """(advance, its arguments) of simulate's first chunk for UP(t_m) at n = 24, dt = 0.05 (``numerics``:
+    more Numerics keywords; record_steps: whether the chunk records the per-step scalars)."""
     preset = presets.get("up-tm")
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
-    shape, physics, numerics = driver._checked(shape, preset.make_physics(), jaxves.Numerics(n=N, dt=DT), T_END)
+    shape, physics, numerics = driver._checked(shape, preset.make_physics(), jaxves.Numerics(n=N, dt=DT, **numerics),
+                                               T_END)
     numerics = fieldmodel.resolve(shape, physics, preset.pulse, T_END, numerics)
     drive, omega = solver.field_drive(preset.pulse, numerics)
     stepper = solver.make_step(physics, numerics, omega=omega)
     n_steps = solver.plan_steps(drive, T_END, numerics)
     _, dts, levels = (np.asarray(x) for x in drive.step_times(T_END, n_steps, solver.step_ramp(drive, numerics)))
     state, hist, *_ = driver._start(stepper, shape, levels[0])
-    return driver._fixed_chunk_inputs(stepper, state, hist, dts, levels, drive.restarts(n_steps), 0, CHUNK,
-                                      np.zeros(0), CHUNK, FRAMES)
+    inputs = driver._fixed_chunk_inputs(stepper, state, hist, dts, levels, drive.restarts(n_steps), 0, CHUNK,
+                                        np.zeros(0), CHUNK, FRAMES)
+    return inputs[:7] + (record_steps,) + inputs[8:]
 
 
 def _call_stacks(asm: str):
@@ -167,7 +179,8 @@ def measure(with_options: bool) -> dict:
     compiles = {label: compile_profile(lowered, options)
                 for label, options in (("optimised", compilation.options(False)), ("quick", compilation.QUICK))}
     return dict(parts=parts_of(lowered), trace_and_lower=lowering, compiles=compiles,
-                options=options_tried(staged, inputs) if with_options else None)
+                options=options_tried(staged, inputs) if with_options else None,
+                variants=variants_compiled() if with_options else None)
 
 
 def options_tried(staged, inputs) -> dict:
@@ -188,6 +201,22 @@ def options_tried(staged, inputs) -> dict:
             jax.block_until_ready(program(*inputs))
             step_ms[label] = min(step_ms[label], 1e3 * (time.perf_counter() - start) / CHUNK)
     return {label: dict(compile=compile_s[label], step_ms=step_ms[label]) for label in programs}
+
+
+def variants_compiled() -> dict:
+    """Per VARIANTS entry: XLA's optimised compile (wall s, the fastest of VARIANT_COMPILES, JAX's caches
+    cleared before each) and its fusions."""
+    out = {}
+    for label, numerics, record_steps in VARIANTS:
+        lowered = solver.advance.lower(*first_chunk(record_steps, **numerics)).lowered
+        walls = []
+        for _ in range(VARIANT_COMPILES):
+            jax.clear_caches()
+            start = time.perf_counter()
+            compiled = lowered.compile(compiler_options=compilation.options(False))
+            walls.append(time.perf_counter() - start)
+        out[label] = dict(compile=min(walls), fusions=compiled.as_text().count(" fusion("))
+    return out
 
 
 def measured_in_child(tree: str, with_options: bool = False) -> dict:
@@ -242,6 +271,16 @@ def report(results: dict, command: str) -> str:
     for label, t in tried.items():
         lines.append(f"| {label} | {t['compile']:.2f} | {t['step_ms']:.3f} | {t['compile'] / base['compile']:.2f} | "
                      f"{t['step_ms'] / base['step_ms']:.2f} |")
+    variants = results[labels[-1]]["variants"]
+    full = variants[VARIANTS[0][0]]
+    lines += ["", "## 4. The compile of the step without its optional parts (this tree, one process)", "",
+              f"The same chunk built with the parts a run can switch off left out, each compiled optimised "
+              f"{VARIANT_COMPILES} times after clearing JAX's caches, the fastest kept. What remains in the last "
+              "row is the step's physics (geometry, ring kernels, charging, forces and their Jacobian, the Stokes "
+              "solve) with its dense output, its status checks and the scans.", "",
+              "| program | XLA compile, wall s | fusions | compile / full |", "|---|---|---|---|"]
+    for label, v in variants.items():
+        lines.append(f"| {label} | {v['compile']:.2f} | {v['fusions']} | {v['compile'] / full['compile']:.2f} |")
     opt = results[labels[-1]]["compiles"]["optimised"]
     lines += ["", f"Optimised ({labels[-1]}), the code generation of {opt['kernels']} kernels takes "
               f"{opt['codegen_cpu']:.2f} CPU s ({opt['codegen_cpu'] / opt['cpu']:.0%} of the compile's CPU time), spread "
@@ -274,12 +313,12 @@ def main(argv=None):
             for _ in range(args.repeats):  # interleaved: before, this tree, before, ...
                 for label, tree in trees.items():
                     runs[label].append(measured_in_child(tree))
-            options = measured_in_child(root, with_options=True)["options"]
+            extra = measured_in_child(root, with_options=True)
         finally:
             if args.before:
                 subprocess.run(["git", "-C", root, "worktree", "remove", "--force", trees[next(iter(trees))]], check=True)
     results = {label: fastest(r) for label, r in runs.items()}
-    results["this tree"]["options"] = options
+    results["this tree"].update(options=extra["options"], variants=extra["variants"])
     command = ("python benchmarks/compile_profile.py" + (f" --before {args.before}" if args.before else "")
                + (f" --repeats {args.repeats}" if args.repeats != REPEATS else ""))
     os.makedirs(args.out, exist_ok=True)
