@@ -51,11 +51,12 @@ The compiled solver is cached per (M, quadrature size, branch, tolerance).
 A concrete nu >= 0.75 needs no continuation and no derivatives with respect to
 nu: it is solved in numpy (``_solve_numpy``), with no program to compile (the
 JAX solve's tracing and compile took ~1.2 s of a fresh process). Newton from the
-spheroid guess converges in at most 8 steps; its gradients are exact by complex
-steps (Squire & Trapp 1998: d f / d c_k = Im f(c + i h e_k) / h, no difference
-taken), its Jacobian central differences of them. It finds the JAX solve's
-minimiser to ~1e-14 in the coefficients (tests/test_shapes.py), and samples the
-Shape in numpy too.
+spheroid guess converges in at most 8 steps on the closed-form gradients (the
+adjoint of the quadrature written out, ``_Model.gradients_closed_form``) and
+their exact Jacobian by complex steps (Squire & Trapp 1998: d f / d c_k =
+Im f(c + i h e_k) / h, no difference taken). It finds the JAX solve's minimiser
+to ~1e-13 in the coefficients (tests/test_shapes.py), and samples the Shape in
+numpy too.
 Diagnostics (KKT residual, convergence flag, the smallest eigenvalue of the
 Hessian of the Lagrangian on the constraint's tangent space, sign of c_1) are
 checked after the solve: RuntimeError if Newton failed, or found a stationary
@@ -161,8 +162,8 @@ class _Model(eqx.Module):
         self.dsin_k = 2.0 * np.pi * k[None, :] * np.cos(arg)
 
     def parts(self, c, xp=jnp):
-        """(E, A, V) of the coefficients c (..., M), each of shape c.shape[:-1]; xp: jax.numpy, or numpy
-        (complex c: the complex-step derivatives of ``gradients_by_complex_step``)."""
+        """(E, A, V) of the coefficients c (..., M), each of shape c.shape[:-1]; xp: jax.numpy, or numpy (the
+        numpy solve and sampling)."""
         psi = np.pi * self.sigma + c @ self.sin_k.T
         dpsi = np.pi + c @ self.dsin_k.T
         sin_psi = xp.sin(psi)
@@ -185,19 +186,34 @@ class _Model(eqx.Module):
         rows = jax.vmap(pullback)(jnp.eye(3, dtype=values.dtype))[0]  # (3, M): grad E, grad A, grad V
         return _constraint_gradients(values, rows)
 
-    def gradients_by_complex_step(self, c):
-        """``gradients`` in numpy for real c (..., M), by complex steps: d f / d c_k = Im f(c + i h e_k) / h
-        to round-off for the analytic (E, A, V) (no difference is taken; Squire & Trapp, SIAM Rev. 40, 110,
-        1998), h = 1e-100."""
-        h = 1e-100
-        probes = self.parts(c[..., None, :] + 1j * h * np.eye(c.shape[-1]), xp=np)  # each (..., M)
-        values = np.stack([p[..., 0].real for p in probes])
-        rows = np.stack([p.imag / h for p in probes])  # (3, ..., M)
+    def gradients_closed_form(self, c, xp=np):
+        """``gradients`` from the adjoint of ``parts`` written out, for c (..., M) in xp (numpy by default):
+
+            grad E = D^T a + S^T (a cos psi / rho - sin psi C^T e),
+            grad A = -4 pi S^T (sin psi C^T w),  grad V = 2 pi S^T (w rho^2 cos psi - sin psi C^T (2 w rho sin psi)),
+
+        with S, D the sine modes and their sigma-derivatives at the nodes, C the cumulative integral,
+        g = psi' + sin psi / rho, a = w g rho / 2, e = w g^2 / 4 - a sin psi / rho^2. Analytic in c, so at
+        complex c + i h e_k its imaginary part over h is the k-th derivative of the gradients to round-off
+        (complex step: Squire & Trapp, SIAM Rev. 40, 110, 1998): the exact KKT Jacobian without autodiff."""
+        psi = np.pi * self.sigma + c @ self.sin_k.T
+        dpsi = np.pi + c @ self.dsin_k.T
+        sin_psi, cos_psi = xp.sin(psi), xp.cos(psi)
+        rho = cos_psi @ self.cumint.T
+        g = dpsi + sin_psi / rho
+        a = 0.5 * self.weights * g * rho
+        e = 0.25 * self.weights * g**2 - a * sin_psi / rho**2
+        w = self.weights
+        values = (0.25 * xp.sum(w * g**2 * rho, axis=-1), 4.0 * np.pi * xp.sum(w * rho, axis=-1),
+                  2.0 * np.pi * xp.sum(w * rho**2 * sin_psi, axis=-1))
+        rows = (a @ self.dsin_k + (a * cos_psi / rho - sin_psi * (e @ self.cumint)) @ self.sin_k,
+                -4.0 * np.pi * (sin_psi * (w @ self.cumint)) @ self.sin_k,
+                2.0 * np.pi * (w * rho**2 * cos_psi - sin_psi * ((2.0 * w * rho * sin_psi) @ self.cumint)) @ self.sin_k)
         return _constraint_gradients(values, rows)
 
     def kkt(self, y, nu0, gradients=None):
         """grad E - lambda grad nu and nu - nu0 at y = (c, lambda) (..., M + 1); ``gradients`` a method
-        (c -> (nu, grad E, grad nu)): ``gradients`` (JAX, the default) or ``gradients_by_complex_step``."""
+        (c -> (nu, grad E, grad nu)): ``gradients`` (JAX, the default) or ``gradients_closed_form``."""
         c, lam = y[..., :-1], y[..., -1:]
         nu, grad_e, grad_nu = (gradients or self.gradients)(c)
         xp = jnp if gradients is None else np
@@ -309,29 +325,32 @@ def _reduced_hessian_min_eig(kkt_jacobian, xp=jnp):
     return xp.min(xp.linalg.eigvalsh(z.T @ hess @ z))
 
 
-#: step of the central differences of the complex-step gradients that make the numpy Newton's Jacobian
-#: (its error ~ h^2 times third derivatives + eps / h, ~1e-10 relative: Newton still converges in a few
-#: steps, to the root that the exact gradients define)
-_HESSIAN_STEP = 1e-5
+#: imaginary step of the complex-step KKT Jacobian (any tiny step: no difference is taken)
+_COMPLEX_STEP = 1e-100
+
+
+def _kkt_jacobian(model: _Model, y, nu):
+    """d kkt / d y (M + 1, M + 1) in numpy, exact to round-off: the complex steps of the closed-form
+    gradients, Im kkt(y + i h e_j) / h, all columns at once."""
+    probes = y + 1j * _COMPLEX_STEP * np.eye(y.size)
+    return model.kkt(probes, nu, model.gradients_closed_form).imag.T / _COMPLEX_STEP
 
 
 def _solve_numpy(model: _Model, branch: str, tol: float, nu) -> StressFreeSolution:
     """``_solver``'s solve for a concrete nu >= _CONTINUATION_START, in numpy: Newton from the spheroid guess
-    on the KKT system with exact (complex-step) gradients and a central-difference Jacobian of them. It
-    compiles no program (a fresh process saves the ~1 s of tracing and compiling the JAX solve) and finds
+    on the KKT system with the closed-form gradients and their exact Jacobian (``_kkt_jacobian``). It
+    compiles no program (a fresh process saves the ~1.2 s of tracing and compiling the JAX solve) and finds
     the same minimiser (tests/test_shapes.py)."""
     nu = float(nu)
     m = model.sin_k.shape[1]
-    grads = model.gradients_by_complex_step
+    grads = model.gradients_closed_form
     c0 = _spheroid_coefficients(spheroid_aspect_ratio(nu, branch), m, xp=np)
     _, ge, gn = grads(c0)
     y = np.append(c0, np.dot(ge, gn) / np.dot(gn, gn))
-    shifts = _HESSIAN_STEP * np.eye(m + 1)
     converged, steps = False, 0
     while not converged and steps < _MAX_NEWTON_STEPS:
-        residual = model.kkt(y, nu, grads)
-        jac = (model.kkt(y + shifts, nu, grads) - model.kkt(y - shifts, nu, grads)).T / (2.0 * _HESSIAN_STEP)
-        step = np.linalg.solve(jac, residual)
+        jac = _kkt_jacobian(model, y, nu)
+        step = np.linalg.solve(jac, model.kkt(y, nu, grads))
         y, steps = y - step, steps + 1
         converged = bool(np.all(np.abs(step) <= tol * (1.0 + np.abs(y))))
     energy, area, volume = model.parts(y[:-1], xp=np)

@@ -197,9 +197,8 @@ def test_gradient_wrt_nu_under_jit():
 @pytest.mark.parametrize("branch", ["prolate", "oblate"])
 def test_numpy_solve_and_continuation_find_the_same_minimiser(branch):
     """A concrete nu >= 0.75 is solved in numpy by Newton from the spheroid (no continuation loop), a traced
-    one in JAX through the continuation: the same coefficients and multiplier to round-off of the Newton
-    solve (tol 1e-13), the curvature diagnostic to the central differences' 1e-10 of the numpy Jacobian,
-    at both ends of that range."""
+    one in JAX through the continuation: the same coefficients, multiplier and curvature diagnostic to
+    round-off of the Newton solve (tol 1e-13), at both ends of that range."""
     m, q = shapes._sizes(32, None)
     for nu in (0.76, 0.999):
         direct, continued = (shapes._solver(m, q, branch, 1e-13, flag)(nu) for flag in (False, True))
@@ -207,7 +206,23 @@ def test_numpy_solve_and_continuation_find_the_same_minimiser(branch):
         assert float(direct.residual) < 1e-14
         np.testing.assert_allclose(direct.coefficients, continued.coefficients, rtol=0, atol=1e-13)
         assert float(direct.multiplier) == pytest.approx(float(continued.multiplier), rel=1e-12)
-        assert float(direct.min_curvature) == pytest.approx(float(continued.min_curvature), rel=1e-8)
+        assert float(direct.min_curvature) == pytest.approx(float(continued.min_curvature), rel=1e-12)
+
+
+@pytest.mark.parametrize("modes", [12, 40])
+def test_closed_form_gradients_and_their_jacobian_against_autodiff(modes):
+    """The numpy solve's gradients (the adjoint of the quadrature written out) and its KKT Jacobian (their
+    complex steps) equal JAX's reverse- and forward-mode derivatives of the same quadrature, at an
+    arbitrary prolate-like point, to round-off (1e-13 relative to the largest entry)."""
+    m, q = shapes._sizes(64, modes)
+    model = shapes._Model(m, q)
+    c = np.random.default_rng(modes).normal(scale=0.05, size=m)
+    c[0] = 0.3
+    for closed, auto in zip(model.gradients_closed_form(c), model.gradients(jnp.asarray(c))):
+        np.testing.assert_allclose(closed, auto, rtol=0, atol=1e-13 * max(1.0, float(np.abs(auto).max())))
+    y = np.append(c, 0.7)
+    auto = np.asarray(jax.jacfwd(model.kkt)(jnp.asarray(y), 0.9))
+    np.testing.assert_allclose(shapes._kkt_jacobian(model, y, 0.9), auto, rtol=0, atol=1e-13 * np.abs(auto).max())
 
 
 def test_concrete_stress_free_shape_compiles_nothing(caplog):
