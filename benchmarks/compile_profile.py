@@ -66,7 +66,7 @@ VARIANTS = (("the chunk as simulate compiles it", {}, True),
             ("without the per-step scalars (record_steps=False)", {}, False),
             ("without relabelling (Numerics(reparametrize=False))", dict(reparametrize=False), True),
             ("without both", dict(reparametrize=False), False))
-VARIANT_COMPILES = 2  # compiles of each variant, the fastest kept
+VARIANT_COMPILES = 4  # compiles of each variant, the fastest kept
 T_END, N, DT, CHUNK, FRAMES = 44.0, 24, 0.05, 200, 25
 #: parts of the step, by the first of these functions found on an operation's call stack (innermost first)
 PARTS = (("ring kernels", ("_u_integrals", "_stokes_single_parts", "_laplace_double", "stokes_double_components")),
@@ -204,18 +204,18 @@ def options_tried(staged, inputs) -> dict:
 
 
 def variants_compiled() -> dict:
-    """Per VARIANTS entry: XLA's optimised compile (wall s, the fastest of VARIANT_COMPILES, JAX's caches
-    cleared before each) and its fusions."""
-    out = {}
-    for label, numerics, record_steps in VARIANTS:
-        lowered = solver.advance.lower(*first_chunk(record_steps, **numerics)).lowered
-        walls = []
-        for _ in range(VARIANT_COMPILES):
+    """Per VARIANTS entry: XLA's optimised compile (wall s, the fastest of VARIANT_COMPILES, the variants
+    taking turns, JAX's caches cleared before each) and its fusions."""
+    lowered = {label: solver.advance.lower(*first_chunk(record_steps, **numerics)).lowered
+               for label, numerics, record_steps in VARIANTS}
+    out = {label: dict(compile=np.inf, fusions=0) for label in lowered}
+    for _ in range(VARIANT_COMPILES):
+        for label, program in lowered.items():
             jax.clear_caches()
             start = time.perf_counter()
-            compiled = lowered.compile(compiler_options=compilation.options(False))
-            walls.append(time.perf_counter() - start)
-        out[label] = dict(compile=min(walls), fusions=compiled.as_text().count(" fusion("))
+            compiled = program.compile(compiler_options=compilation.options(False))
+            out[label] = dict(compile=min(out[label]["compile"], time.perf_counter() - start),
+                              fusions=compiled.as_text().count(" fusion("))
     return out
 
 
@@ -275,7 +275,7 @@ def report(results: dict, command: str) -> str:
     full = variants[VARIANTS[0][0]]
     lines += ["", "## 4. The compile of the step without its optional parts (this tree, one process)", "",
               f"The same chunk built with the parts a run can switch off left out, each compiled optimised "
-              f"{VARIANT_COMPILES} times after clearing JAX's caches, the fastest kept. What remains in the last "
+              f"{VARIANT_COMPILES} times (the variants taking turns, JAX's caches cleared before each), the fastest kept. What remains in the last "
               "row is the step's physics (geometry, ring kernels, charging, forces and their Jacobian, the Stokes "
               "solve) with its dense output, its status checks and the scans.", "",
               "| program | XLA compile, wall s | fusions | compile / full |", "|---|---|---|---|"]
