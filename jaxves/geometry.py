@@ -92,10 +92,12 @@ class Geometry(eqx.Module):
     K: jax.Array
 
 
-def _pole_mask(n: int):
+@spectral._constant
+def pole_mask(n: int) -> np.ndarray:
+    """True at the two poles of the n + 1 nodes (numpy, cached, read-only)."""
     mask = np.zeros(n + 1, dtype=bool)
     mask[0] = mask[-1] = True
-    return jnp.asarray(mask)
+    return mask
 
 
 def geometry(shape: Shape) -> Geometry:
@@ -107,7 +109,7 @@ def geometry(shape: Shape) -> Geometry:
     d2z = spectral.derivative(z, odd=False, order=2)
     speed = jnp.sqrt(dr**2 + dz**2)
     k1 = (dz * d2r - dr * d2z) / speed**3
-    pole = _pole_mask(shape.n)
+    pole = pole_mask(shape.n)
     r_safe = jnp.where(pole, 1.0, r)
     dr_safe = jnp.where(pole, dr, 1.0)
     k2 = jnp.where(pole, -d2z / (speed * dr_safe), -dz / (speed * r_safe))
@@ -127,7 +129,7 @@ def surface_laplacian(f, geo: Geometry):
     """Lap_s f = f_ss + (r_s / r) f_s for an axisymmetric scalar f; 2 f_ss on the axis."""
     f_s = arc_derivative(f, geo.speed, odd=False)
     f_ss = arc_derivative(f_s, geo.speed, odd=True)
-    pole = _pole_mask(f.shape[-1] - 1)
+    pole = pole_mask(f.shape[-1] - 1)
     r_safe = jnp.where(pole, 1.0, geo.r)
     return jnp.where(pole, 2.0 * f_ss, f_ss + geo.t_r * f_s / r_safe)
 

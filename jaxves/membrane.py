@@ -9,10 +9,9 @@ from __future__ import annotations
 
 
 import jax.numpy as jnp
-import numpy as np
 
 from . import spectral
-from .geometry import Geometry, Shape, arc_derivative, geometry, surface_laplacian
+from .geometry import Geometry, Shape, arc_derivative, geometry, pole_mask, surface_laplacian
 
 
 def bending_force(shape: Shape, chi):
@@ -54,9 +53,7 @@ def divergence_matrix(geo: Geometry):
     """Matrix Div (n+1, 2(n+1)) of div_s u = t . du/ds + u_r / r (2 du_r/ds on the axis)."""
     n = geo.r.shape[-1] - 1
     d_even, d_odd = (jnp.asarray(spectral.derivative_matrix(n, odd)) for odd in (False, True))
-    pole = np.zeros(n + 1, dtype=bool)
-    pole[[0, -1]] = True
-    pole = jnp.asarray(pole)
+    pole = pole_mask(n)
     r_safe = jnp.where(pole, 1.0, geo.r)
     along_r = (geo.t_r / geo.speed)[:, None] * d_odd
     hoop = jnp.where(pole[:, None], along_r, jnp.diag(jnp.where(pole, 0.0, 1.0 / r_safe)))

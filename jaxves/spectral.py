@@ -12,17 +12,45 @@ of the generating curve (``jaxves.geometry``), evaluated through the FFT or, bet
 nodes, through its real coefficients (``series_matrix``, cached per n).
 
 Parity is passed as ``odd=True/False``. Functions are pure and jittable.
+
+The numpy constants (nodes, weights, matrices) are built once per n and returned read-only
+(``_constant``): a traced function that uses one twice then embeds it once, and the step's
+repeated derivatives of one field share one operation (JAX keeps one constant per numpy object;
+XLA does not merge equal ones: the stepping program had 18 more kernels,
+benchmarks/results/compile_profile.md).
 """
 from __future__ import annotations
 
 import functools
+import inspect
 
 import numpy as np
 import jax.numpy as jnp
 
 
+def _constant(build):
+    """``build`` cached per value of its arguments (however they are passed: one object per constant),
+    its numpy result read-only."""
+    signature = inspect.signature(build)
+
+    @functools.lru_cache(maxsize=None)
+    def by_value(*args):
+        out = np.asarray(build(*args))
+        out.setflags(write=False)
+        return out
+
+    @functools.wraps(build)
+    def cached(*args, **kwargs):
+        bound = signature.bind(*args, **kwargs)
+        bound.apply_defaults()
+        return by_value(*bound.args)
+
+    return cached
+
+
+@_constant
 def nodes(n: int) -> np.ndarray:
-    """The n + 1 grid angles alpha_j = pi j / n (north pole first)."""
+    """The n + 1 grid angles alpha_j = pi j / n (north pole first; numpy, cached, read-only)."""
     return np.pi * np.arange(n + 1) / n
 
 
@@ -53,7 +81,7 @@ def derivative(f, odd: bool, order: int = 1):
     """
     n = f.shape[-1] - 1
     if n <= MATRIX_DERIVATIVE_MAX_N:
-        return f @ jnp.asarray(derivative_matrix(n, odd, order).T)
+        return f @ _derivative_matrix_t(n, odd, order)
     return jnp.fft.irfft(_coefficients(f, odd) * _multiplier(n, order), n=2 * n, axis=-1)[..., : n + 1]
 
 
@@ -71,9 +99,9 @@ def _extended_identity(n: int, odd: bool) -> np.ndarray:
     return np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
 
 
-@functools.lru_cache(maxsize=None)
+@_constant
 def derivative_matrix(n: int, odd: bool, order: int = 1) -> np.ndarray:
-    """(n+1, n+1) matrix D with D @ f = d^order f / d alpha^order at the nodes (numpy, cached).
+    """(n+1, n+1) matrix D with D @ f = d^order f / d alpha^order at the nodes (numpy, cached, read-only).
 
     Column j is the FFT derivative of the unit vector e_j: (i k)^order on the rfft of its
     2n-point extension, the Nyquist mode dropped for odd orders (its derivative vanishes
@@ -81,6 +109,11 @@ def derivative_matrix(n: int, odd: bool, order: int = 1) -> np.ndarray:
     """
     spectra = np.fft.rfft(_extended_identity(n, odd), axis=1) * _multiplier(n, order)
     return np.fft.irfft(spectra, n=2 * n, axis=1)[:, : n + 1].T
+
+
+@_constant
+def _derivative_matrix_t(n: int, odd: bool, order: int) -> np.ndarray:
+    return np.ascontiguousarray(derivative_matrix(n, odd, order).T)
 
 
 def _series_weights(n: int):
@@ -91,18 +124,23 @@ def _series_weights(n: int):
     return w / (2 * n)
 
 
-@functools.lru_cache(maxsize=None)
+@_constant
 def series_matrix(n: int, odd: bool) -> np.ndarray:
-    """(n+1, n+1) matrix S with c = S @ f the real coefficients of the interpolant (numpy, cached):
+    """(n+1, n+1) matrix S with c = S @ f the real coefficients of the interpolant (numpy, cached, read-only):
     f(alpha) = sum_k c_k cos(k alpha) (even) or sum_k c_k sin(k alpha) (odd), k = 0..n."""
     spectra = np.fft.rfft(_extended_identity(n, odd), axis=1) * _series_weights(n)  # (basis j, mode k)
     return (-spectra.imag if odd else spectra.real).T
 
 
+@_constant
+def _series_matrix_t(n: int, odd: bool) -> np.ndarray:
+    return np.ascontiguousarray(series_matrix(n, odd).T)
+
+
 def _real_coefficients(f, odd: bool):
     """c_k, k = 0..n, of the interpolant sum_k c_k cos(k alpha) (even) or sin(k alpha) (odd), over
     f's last axis (``series_matrix``)."""
-    return f @ jnp.asarray(series_matrix(f.shape[-1] - 1, odd).T)
+    return f @ _series_matrix_t(f.shape[-1] - 1, odd)
 
 
 #: d^j/dx^j of cos x, j = 0..3; sin x is the third, so the q-th derivative of sin x is entry (q - 1) mod 4
@@ -131,6 +169,7 @@ def interpolation_matrix(n: int, alpha: np.ndarray, odd: bool, order: int = 0) -
     return np.real(phase @ coef.T)
 
 
+@_constant
 def odd_quadrature_weights(n: int) -> np.ndarray:
     """Weights W with int_0^pi f d alpha = W . f for f odd about both poles.
 
