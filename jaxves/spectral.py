@@ -15,9 +15,9 @@ Parity is passed as ``odd=True/False``. Functions are pure and jittable.
 
 The numpy constants (nodes, weights, matrices) are built once per n and returned read-only
 (``_constant``): a traced function that uses one twice then embeds it once, and the step's
-repeated derivatives of one field share one operation (JAX keeps one constant per numpy object;
-XLA does not merge equal ones: the stepping program had 18 more kernels,
-benchmarks/results/compile_profile.md).
+repeated derivatives of one field share one operation (JAX embeds one constant per numpy object
+and XLA merged none of the equal copies: the stepping program had 287 fusions instead of 256 and
+compiled in 1.12x the time, benchmarks/results/compile_profile.md).
 """
 from __future__ import annotations
 
