@@ -155,10 +155,15 @@ def evaluate(f, alpha, odd: bool, order: int = 0):
     f has shape (..., n+1); alpha any shape; the result has the shape f.shape[:-1] + alpha.shape.
     """
     n = f.shape[-1] - 1
-    k = np.arange(n + 1)
     wave = _COS_DERIVATIVES[(order - (1 if odd else 0)) % 4]
-    basis = wave(jnp.asarray(alpha)[..., None] * k) * k.astype(float) ** order
+    basis = wave(jnp.asarray(alpha)[..., None] * _wavenumbers(n, 0, 1)) * _wavenumbers(n, 0, order)
     return jnp.tensordot(_real_coefficients(f, odd), basis, axes=([-1], [-1]))
+
+
+@_constant
+def _wavenumbers(n: int, first: int, power: int) -> np.ndarray:
+    """k^power for k = first..n (float)."""
+    return np.arange(first, n + 1, dtype=float) ** power
 
 
 def interpolation_matrix(n: int, alpha: np.ndarray, odd: bool, order: int = 0) -> np.ndarray:
@@ -189,7 +194,7 @@ def cumulative_integral(f, alpha, odd: bool):
     coefficients c_k, c_0 alpha + sum_{k>=1} c_k sin(k alpha) / k (even) or
     sum_k c_k (1 - cos(k alpha)) / k (odd). f (..., n+1) as in ``evaluate``."""
     n = f.shape[-1] - 1
-    k = np.arange(1, n + 1)
+    k = _wavenumbers(n, 1, 1)
     alpha = jnp.asarray(alpha)
     phase = alpha[..., None] * k
     c = _real_coefficients(f, odd)
