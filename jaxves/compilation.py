@@ -7,9 +7,9 @@ stress-free shape's Newton solve, its sampling, the t = 0 electrostatics, a resa
 
 ``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
 LLVM at optimisation level 1: the programs that run once use them; the stepping program's XLA
-compile at n = 24 takes 0.6x the time with them, at 1.7-2.1x the time per step
-(benchmarks/results/compile_profile.md, section 3, and speed.md, section 5: 2.07 s against 3.38 s,
-2.07x per step on one core; XLA's other options measured there save nothing or cost as much per
+compile at n = 24 takes 0.6x the time with them, at 1.5-1.9x the time per step
+(benchmarks/results/compile_profile.md, section 3, and speed.md, section 5: 1.90 s against 3.15 s,
+1.94x per step on one core; XLA's other options measured there save nothing or cost as much per
 step), which is why it uses them only when asked
 (``Numerics(optimise=False)``: short runs, first looks, notebooks being edited, tests; it applies to
 ``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``; the gradients

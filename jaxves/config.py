@@ -163,7 +163,7 @@ class Numerics(eqx.Module):
     max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
     optimise: compile the stepping program with XLA's full optimisation (True, default) or
         quickly (False: ``jaxves.compilation.QUICK``; on the CPU ~0.6x the XLA compile time
-        and 1.6-2.2x the time per step, docs/speed.md): for short runs and first looks.
+        and 1.5-2.2x the time per step, docs/speed.md): for short runs and first looks.
     """
 
     n: int = eqx.field(static=True, default=32)
