@@ -161,17 +161,25 @@ class _Model(eqx.Module):
         self.sin_k = np.sin(arg)
         self.dsin_k = 2.0 * np.pi * k[None, :] * np.cos(arg)
 
+    def _profile(self, c, xp):
+        """sin psi, cos psi, rho and g = psi' + sin psi / rho at the nodes, for c (..., M) in xp."""
+        psi = np.pi * self.sigma + c @ self.sin_k.T
+        sin_psi, cos_psi = xp.sin(psi), xp.cos(psi)
+        rho = cos_psi @ self.cumint.T
+        return sin_psi, cos_psi, rho, np.pi + c @ self.dsin_k.T + sin_psi / rho
+
+    def _integrals(self, sin_psi, rho, g, xp):
+        """(E, A, V) = (1/4 int g^2 rho, 4 pi int rho, 2 pi int rho^2 sin psi) over [0, 1/2] (twice: the
+        whole curve, L = 1)."""
+        w = self.weights
+        return (0.25 * xp.sum(w * g**2 * rho, axis=-1), 4.0 * np.pi * xp.sum(w * rho, axis=-1),
+                2.0 * np.pi * xp.sum(w * rho**2 * sin_psi, axis=-1))
+
     def parts(self, c, xp=jnp):
         """(E, A, V) of the coefficients c (..., M), each of shape c.shape[:-1]; xp: jax.numpy, or numpy (the
         numpy solve and sampling)."""
-        psi = np.pi * self.sigma + c @ self.sin_k.T
-        dpsi = np.pi + c @ self.dsin_k.T
-        sin_psi = xp.sin(psi)
-        rho = xp.cos(psi) @ self.cumint.T
-        energy = 0.25 * xp.sum(self.weights * (dpsi + sin_psi / rho) ** 2 * rho, axis=-1)
-        area = 4.0 * np.pi * xp.sum(self.weights * rho, axis=-1)
-        volume = 2.0 * np.pi * xp.sum(self.weights * rho**2 * sin_psi, axis=-1)
-        return energy, area, volume
+        sin_psi, _, rho, g = self._profile(c, xp)
+        return self._integrals(sin_psi, rho, g, xp)
 
     def energy(self, c):
         return self.parts(c)[0]
@@ -196,20 +204,14 @@ class _Model(eqx.Module):
         g = psi' + sin psi / rho, a = w g rho / 2, e = w g^2 / 4 - a sin psi / rho^2. Analytic in c, so at
         complex c + i h e_k its imaginary part over h is the k-th derivative of the gradients to round-off
         (complex step: Squire & Trapp, SIAM Rev. 40, 110, 1998): the exact KKT Jacobian without autodiff."""
-        psi = np.pi * self.sigma + c @ self.sin_k.T
-        dpsi = np.pi + c @ self.dsin_k.T
-        sin_psi, cos_psi = xp.sin(psi), xp.cos(psi)
-        rho = cos_psi @ self.cumint.T
-        g = dpsi + sin_psi / rho
-        a = 0.5 * self.weights * g * rho
-        e = 0.25 * self.weights * g**2 - a * sin_psi / rho**2
+        sin_psi, cos_psi, rho, g = self._profile(c, xp)
         w = self.weights
-        values = (0.25 * xp.sum(w * g**2 * rho, axis=-1), 4.0 * np.pi * xp.sum(w * rho, axis=-1),
-                  2.0 * np.pi * xp.sum(w * rho**2 * sin_psi, axis=-1))
+        a = 0.5 * w * g * rho
+        e = 0.25 * w * g**2 - a * sin_psi / rho**2
         rows = (a @ self.dsin_k + (a * cos_psi / rho - sin_psi * (e @ self.cumint)) @ self.sin_k,
                 -4.0 * np.pi * (sin_psi * (w @ self.cumint)) @ self.sin_k,
                 2.0 * np.pi * (w * rho**2 * cos_psi - sin_psi * ((2.0 * w * rho * sin_psi) @ self.cumint)) @ self.sin_k)
-        return _constraint_gradients(values, rows)
+        return _constraint_gradients(self._integrals(sin_psi, rho, g, xp), rows)
 
     def kkt(self, y, nu0, gradients=None):
         """grad E - lambda grad nu and nu - nu0 at y = (c, lambda) (..., M + 1); ``gradients`` a method
