@@ -3,7 +3,8 @@
 A fresh process spends most of its time compiling (benchmarks/results/speed.md): XLA's CPU
 back end optimises every program for speed, which pays off for the stepping program (run
 thousands of times) but not for the programs that run once per run or shape (the
-stress-free shape's Newton solve, its sampling, the t = 0 electrostatics, a resampling).
+stress-free shape's JAX Newton solve and its sampling for a traced nu, the t = 0 electrostatics, a
+resampling).
 
 ``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
 LLVM at optimisation level 1: the programs that run once use them; the stepping program's XLA
