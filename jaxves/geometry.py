@@ -92,7 +92,7 @@ class Geometry(eqx.Module):
     K: jax.Array
 
 
-@spectral._constant
+@spectral.cached_constant
 def pole_mask(n: int) -> np.ndarray:
     """True at the two poles of the n + 1 nodes (numpy, cached, read-only)."""
     mask = np.zeros(n + 1, dtype=bool)

@@ -186,7 +186,7 @@ class _Model(eqx.Module):
 
     def reduced_volume(self, c):
         _, area, volume = self.parts(c)
-        return _REDUCED_VOLUME * volume / area**1.5
+        return _reduced_volume(area, volume)
 
     def gradients(self, c):
         """Reduced volume, grad E and grad nu with one (vectorised) reverse pass."""
@@ -225,10 +225,15 @@ class _Model(eqx.Module):
 _REDUCED_VOLUME = 3.0 * math.sqrt(4.0 * math.pi)  # nu = this V / A^(3/2)
 
 
+def _reduced_volume(area, volume):
+    """nu = 3 sqrt(4 pi) V / A^(3/2)."""
+    return _REDUCED_VOLUME * volume / area**1.5
+
+
 def _constraint_gradients(values, rows):
     """(nu, grad E, grad nu) from (E, A, V) and their gradients rows (3, ..., M)."""
     area, volume = values[1][..., None], values[2][..., None]
-    nu = _REDUCED_VOLUME * values[2] / values[1] ** 1.5
+    nu = _reduced_volume(values[1], values[2])
     grad_nu = _REDUCED_VOLUME * (rows[2] / area**1.5 - 1.5 * volume * rows[1] / area**2.5)
     return nu, rows[0], grad_nu
 
@@ -247,7 +252,7 @@ def spheroid_reduced_volume(q):
     oblate_factor = jnp.where(small, 1.0, (1.0 - es**2) * jnp.arctanh(es) / es)
     area = 2.0 * np.pi * (1.0 + jnp.where(q >= 1.0, prolate_factor, oblate_factor))
     volume = 4.0 / 3.0 * np.pi * q
-    return _REDUCED_VOLUME * volume / area**1.5
+    return _reduced_volume(area, volume)
 
 
 def _spheroid_aspect(nu, branch: str):
@@ -357,7 +362,7 @@ def _solve_numpy(model: _Model, branch: str, tol: float, nu) -> StressFreeSoluti
         converged = bool(np.all(np.abs(step) <= tol * (1.0 + np.abs(y))))
     energy, area, volume = model.parts(y[:-1], xp=np)
     return StressFreeSolution(
-        coefficients=y[:-1], multiplier=y[-1], energy=energy, reduced_volume=_REDUCED_VOLUME * volume / area**1.5,
+        coefficients=y[:-1], multiplier=y[-1], energy=energy, reduced_volume=_reduced_volume(area, volume),
         residual=np.max(np.abs(model.kkt(y, nu, grads))), converged=np.asarray(converged),
         num_steps=np.asarray(steps), min_curvature=_reduced_hessian_min_eig(jac, xp=np), lead_coefficient=y[0])
 
@@ -638,7 +643,7 @@ def spheroid_nu(q: float) -> float:
     else:
         e = math.sqrt(1.0 - q**2)
         area = 2.0 * math.pi * (1.0 + (1.0 - e**2) * math.atanh(e) / e)
-    return _REDUCED_VOLUME * (4.0 / 3.0 * math.pi * q) / area**1.5
+    return _reduced_volume(area, 4.0 / 3.0 * math.pi * q)
 
 
 def spheroid_aspect_ratio(nu: float, branch: str = "prolate") -> float:

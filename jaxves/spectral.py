@@ -14,9 +14,9 @@ nodes, through its real coefficients (``series_matrix``, cached per n).
 Parity is passed as ``odd=True/False``. Functions are pure and jittable.
 
 The numpy constants (nodes, weights, matrices) are built once per n and returned read-only
-(``_constant``): a traced function that uses one twice then embeds it once, and the step's
+(``cached_constant``): a traced function that uses one twice then embeds it once, and the step's
 repeated derivatives of one field share one operation (JAX embeds one constant per numpy object
-and XLA merged none of the equal copies: the stepping program had 287 fusions instead of 256 and
+and XLA merged none of the equal copies: the stepping program had 287 fusions instead of 253 and
 compiled in 1.12x the time, benchmarks/results/compile_profile.md).
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ import numpy as np
 import jax.numpy as jnp
 
 
-def _constant(build):
+def cached_constant(build):
     """``build`` cached per value of its arguments (however they are passed: one object per constant),
     its numpy result read-only."""
     signature = inspect.signature(build)
@@ -48,7 +48,7 @@ def _constant(build):
     return cached
 
 
-@_constant
+@cached_constant
 def nodes(n: int) -> np.ndarray:
     """The n + 1 grid angles alpha_j = pi j / n (north pole first; numpy, cached, read-only)."""
     return np.pi * np.arange(n + 1) / n
@@ -99,7 +99,7 @@ def _extended_identity(n: int, odd: bool) -> np.ndarray:
     return np.concatenate([eye, (-1.0 if odd else 1.0) * eye[:, -2:0:-1]], axis=1)
 
 
-@_constant
+@cached_constant
 def derivative_matrix(n: int, odd: bool, order: int = 1) -> np.ndarray:
     """(n+1, n+1) matrix D with D @ f = d^order f / d alpha^order at the nodes (numpy, cached, read-only).
 
@@ -111,7 +111,7 @@ def derivative_matrix(n: int, odd: bool, order: int = 1) -> np.ndarray:
     return np.fft.irfft(spectra, n=2 * n, axis=1)[:, : n + 1].T
 
 
-@_constant
+@cached_constant
 def _derivative_matrix_t(n: int, odd: bool, order: int) -> np.ndarray:
     return np.ascontiguousarray(derivative_matrix(n, odd, order).T)
 
@@ -124,7 +124,7 @@ def _series_weights(n: int):
     return w / (2 * n)
 
 
-@_constant
+@cached_constant
 def series_matrix(n: int, odd: bool) -> np.ndarray:
     """(n+1, n+1) matrix S with c = S @ f the real coefficients of the interpolant (numpy, cached, read-only):
     f(alpha) = sum_k c_k cos(k alpha) (even) or sum_k c_k sin(k alpha) (odd), k = 0..n."""
@@ -132,7 +132,7 @@ def series_matrix(n: int, odd: bool) -> np.ndarray:
     return (-spectra.imag if odd else spectra.real).T
 
 
-@_constant
+@cached_constant
 def _series_matrix_t(n: int, odd: bool) -> np.ndarray:
     return np.ascontiguousarray(series_matrix(n, odd).T)
 
@@ -160,7 +160,7 @@ def evaluate(f, alpha, odd: bool, order: int = 0):
     return jnp.tensordot(_real_coefficients(f, odd), basis, axes=([-1], [-1]))
 
 
-@_constant
+@cached_constant
 def _wavenumbers(n: int, first: int, power: int) -> np.ndarray:
     """k^power for k = first..n (float)."""
     return np.arange(first, n + 1, dtype=float) ** power
@@ -174,7 +174,7 @@ def interpolation_matrix(n: int, alpha: np.ndarray, odd: bool, order: int = 0) -
     return np.real(phase @ coef.T)
 
 
-@_constant
+@cached_constant
 def odd_quadrature_weights(n: int) -> np.ndarray:
     """Weights W with int_0^pi f d alpha = W . f for f odd about both poles.
 
