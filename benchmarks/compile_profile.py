@@ -84,12 +84,12 @@ EMISSION = "ThunkEmitter::EmitEntryComputation"
 KERNEL = "TaskDispatcher::dispatch"
 
 
-def first_chunk(record_steps=True, **numerics):
-    """(advance, its arguments) of simulate's first chunk for UP(t_m) at n = 24, dt = 0.05 (``numerics``:
-    more Numerics keywords; record_steps: whether the chunk records the per-step scalars)."""
+def first_chunk(record_steps=True, n=N, **numerics):
+    """(advance, its arguments) of simulate's first chunk for UP(t_m) at n (default 24), dt = 0.05
+    (``numerics``: more Numerics keywords; record_steps: whether the chunk records the per-step scalars)."""
     preset = presets.get("up-tm")
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
-    shape, physics, numerics = driver._checked(shape, preset.make_physics(), jaxves.Numerics(n=N, dt=DT, **numerics),
+    shape, physics, numerics = driver._checked(shape, preset.make_physics(), jaxves.Numerics(n=n, dt=DT, **numerics),
                                                T_END)
     numerics = fieldmodel.resolve(shape, physics, preset.pulse, T_END, numerics)
     drive, omega = solver.field_drive(preset.pulse, numerics)

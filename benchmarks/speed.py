@@ -8,9 +8,11 @@ folder):
 
 1. fresh process: Python start to result for UP(t_m), beta = 2, to t = 44 at
    n = 24, dt = 0.05 (the cheapest setting with aspect-ratio error <= 1e-3,
-   benchmarks/results/work_precision.json) from the stress-free shape, without a
-   compilation cache; per compiled program, the seconds of tracing, lowering and
-   XLA compilation (jax_log_compiles);
+   benchmarks/results/work_precision.json) from the stress-free shape at n = 24
+   (``jaxves.initial_shape``, what every entry point starts from), without a
+   compilation cache; the result's time (the wall clock in the child) and the
+   process's end (the interpreter's shut-down included) from the spawn; per compiled
+   program, the seconds of tracing, lowering and XLA compilation (jax_log_compiles);
 2. step time: DC beta = 2 to t = 44 at n = 32, dt = 0.025 (the issue's setting),
    CPU ms per step on the second call, on one core (the process pinned to it:
    XLA's CPU runtime keeps a second thread even with one Eigen thread);
@@ -79,17 +81,18 @@ def _child_fresh(optimise=True):
 
     imported = time.perf_counter()
     preset = presets.get("up-tm")
-    shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
+    shape = jaxves.initial_shape(0.9, 24)
     shaped = time.perf_counter()
     result = jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0,
                              numerics=jaxves.Numerics(n=24, dt=0.05, **_quick(optimise)), throw=False)
     ar = float(np.asarray(result.aspect_ratio)[-1])
     done = time.perf_counter()
+    result_clock = time.time()
     programs = {}
     for phase, name, seconds in records:
         programs.setdefault(name, dict(trace=0.0, lower=0.0, compile=0.0))[phase] += seconds
     return dict(shape=shaped - imported, simulate=done - shaped, ar=ar, cpu=time.process_time(),
-                programs=programs)
+                programs=programs, result_clock=result_clock)
 
 
 def _child_step(optimise=True):
@@ -164,7 +167,7 @@ def child(kind, out_dir):
 def run_child(tree, kind, out_dir):
     env = dict(os.environ, PYTHONPATH=tree, OPENBLAS_NUM_THREADS="1", JAXVES_CACHE_DIR=os.path.join(out_dir, "cache"))
     env.pop("XLA_FLAGS", None)
-    w0 = time.perf_counter()
+    w0, clock0 = time.perf_counter(), time.time()
     proc = subprocess.run([sys.executable, os.path.abspath(__file__), "--child", kind, "--out-dir", out_dir],
                           env=env, capture_output=True, text=True, cwd=out_dir)
     wall = time.perf_counter() - w0
@@ -173,6 +176,8 @@ def run_child(tree, kind, out_dir):
         raise RuntimeError(f"{kind} in {tree} failed:\n{proc.stderr[-3000:]}")
     result = json.loads(lines[-1][len("RESULT "):])
     result["process_wall"] = wall
+    if "result_clock" in result:
+        result["to_result"] = result.pop("result_clock") - clock0
     return result
 
 
@@ -224,7 +229,7 @@ def table(rows):
 
 def report(results, before, command):
     b, a = results["before"], results["after"]
-    fb, fa = best(b["fresh"], "process_wall"), best(a["fresh"], "process_wall")
+    fb, fa = best(b["fresh"], "to_result"), best(a["fresh"], "to_result")
     sb, sa = best(b["step"], "ms_per_step"), best(a["step"], "ms_per_step")
     wb, wa = best(b["sweep"], "second_wall"), best(a["sweep"], "second_wall")
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
@@ -235,7 +240,8 @@ def report(results, before, command):
              "wall = elapsed.", "",
              "## 1. A fresh process: UP(t_m), n = 24, dt = 0.05, to t = 44, no compilation cache", ""]
     rows = [["", "before", "after", "after / before"]]
-    for key, name in (("process_wall", "Python start to result, wall s"), ("shape", "stress-free shape, wall s"),
+    for key, name in (("to_result", "Python start to result, wall s"), ("process_wall", "Python start to exit, wall s"),
+                      ("shape", "stress-free shape (initial_shape), wall s"),
                       ("simulate", "simulate (compile + run), wall s"), ("cpu", "process CPU s")):
         rows.append([name, f"{fb[key]:.2f}", f"{fa[key]:.2f}", f"{fa[key] / fb[key]:.2f}"])
     rows.append(["final aspect ratio", f"{fb['ar']:.10f}", f"{fa['ar']:.10f}", f"diff {abs(fa['ar'] - fb['ar']):.1e}"])
@@ -295,12 +301,12 @@ def report(results, before, command):
                     ["simulations per hour", f"{wa['sims_per_hour']:.0f}", f"{wq['sims_per_hour']:.0f}",
                      f"{wq['sims_per_hour'] / wa['sims_per_hour']:.2f}"]])
     lines += ["", f"Largest difference of the final aspect ratios, rtol = 1e-6 against dt = 0.05: {diff:.1e}."]
-    fq, sq = best(a["fresh-quick"], "process_wall"), best(a["step-quick"], "ms_per_step")
+    fq, sq = best(a["fresh-quick"], "to_result"), best(a["step-quick"], "ms_per_step")
     lines += ["", "## 5. The stepping program compiled quickly: Numerics(optimise=False), this tree", "",
               "Measurements 1 and 2 again with the stepping program compiled with jaxves.compilation.QUICK "
               "(the one-off programs use it in both columns).", ""]
     rows = [["", "optimise=True", "optimise=False", "False / True"]]
-    for key, name in (("process_wall", "1. Python start to result, wall s"),
+    for key, name in (("to_result", "1. Python start to result, wall s"), ("process_wall", "1. Python start to exit, wall s"),
                       ("simulate", "1. simulate (compile + run), wall s")):
         rows.append([name, f"{fa[key]:.2f}", f"{fq[key]:.2f}", f"{fq[key] / fa[key]:.2f}"])
     rows += [["1. advance: trace / lower / compile s",

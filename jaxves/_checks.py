@@ -22,6 +22,8 @@ def check_float_array(x, name: str):
     dtype = getattr(x, "dtype", None)
     if dtype is not None and jnp.issubdtype(dtype, jnp.floating) and dtype != jnp.float64:
         raise TypeError(f"{name} has dtype {dtype}; {X64_HINT} and pass float64 arrays")
+    if not isinstance(x, (jax.Array, jax.core.Tracer)):  # numbers and lists through numpy: no program compiled
+        x = np.asarray(x, dtype=np.float64)
     return jnp.asarray(x, dtype=jnp.float64)
 
 

@@ -32,7 +32,7 @@ import threading
 
 import equinox as eqx
 import jax
-import jax.numpy as jnp
+import numpy as np
 
 QUICK = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
 #: the options of an optimised program on a CPU with AVX-512
@@ -93,7 +93,9 @@ def _by_backend(make, fn, quick: bool):
         # Inside an enclosing program (a new array is then a tracer) or a transformation (traced
         # arguments: grad and vmap stage the program too), XLA's defaults: JAX takes compiler options
         # on top-level programs only.
-        staged = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((jnp.zeros(()), args, kwargs)))
+        # (device_put of a numpy constant: a tracer inside a trace, and no program compiled outside)
+        probe = jax.device_put(np.float64(0.0))
+        staged = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((probe, args, kwargs)))
         key = None if staged else jax.default_backend()
         if key not in compiled:
             compiled[key] = make(None if staged else options(quick))

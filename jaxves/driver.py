@@ -17,7 +17,7 @@ import numpy as np
 
 from . import checkpoint as checkpoints
 from . import adaptive, compilation, fieldmodel, outputs
-from ._checks import check_range, require_x64
+from ._checks import check_float_array, check_range, require_x64
 from .config import Numerics, Physics
 from .diagnostics import Result
 from .geometry import Shape, reduced_volume
@@ -93,7 +93,7 @@ def _checked(shape, physics, numerics, t_end):
         raise TypeError("shape must be a jaxves.Shape (e.g. jaxves.initial_shape(nu, n))")
     shape, numerics = prepare(shape, numerics)
     # array leaves, so that a new beta or chi reuses the compiled program
-    physics = jax.tree.map(lambda x: jnp.asarray(x, dtype=jnp.float64), physics)
+    physics = jax.tree.map(lambda x: check_float_array(x, "physics"), physics)
     return shape, physics, numerics
 
 
@@ -140,7 +140,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         n_steps = plan_steps(pulse_steps, t_end, numerics)
         _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_ramp(pulse_steps, numerics)))
         restarts = pulse_steps.restarts(n_steps)
-        level0 = jnp.asarray(levels[0])
+        level0 = levels[0]
     times = frame_times(t_end, save_every)
     steps_per_chunk, frames_per_chunk = int(steps_per_chunk), int(frames_per_chunk)
     # the first chunk's program compiles on another core while the start is computed (on blank inputs of
@@ -224,9 +224,9 @@ def _fixed_chunk_inputs(stepper, state, hist, dts, levels, restarts, begin, end,
     (padded to the chunk's fixed sizes: dt = 0 steps, frames at infinity)."""
     pad = steps_per_chunk - (end - begin)
     save_ts = np.concatenate([group, np.full(frames_per_chunk - group.size, np.inf)])
-    return (stepper, state, hist, jnp.asarray(np.pad(dts[begin:end], (0, pad))),
-            jnp.asarray(np.pad(levels[begin:end], (0, pad))), jnp.asarray(np.pad(restarts[begin:end], (0, pad))),
-            jnp.asarray(save_ts), True, steps_per_chunk)
+    # numpy arrays: the program takes them as they are (jnp.asarray would compile a program per shape)
+    return (stepper, state, hist, np.pad(dts[begin:end], (0, pad)), np.pad(levels[begin:end], (0, pad)),
+            np.pad(restarts[begin:end], (0, pad)), save_ts, True, steps_per_chunk)
 
 
 def _adaptive_chunk_inputs(stepper, drive, lim, state, hist, ctrl, t_end, window, frames_per_chunk, slots,

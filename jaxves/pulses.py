@@ -67,10 +67,16 @@ def _check_width(func: str, name: str, value) -> None:
 
 
 def _as_scalar(x, name):
+    """x as a float64 scalar: numpy where concrete (building a pulse then compiles nothing)."""
     x = check_float_array(x, name)
     if x.shape != ():
         raise ValueError(f"{name} must be a scalar, got shape {x.shape}")
-    return x
+    return np.asarray(x) if is_concrete(x) else x
+
+
+def _xp(*values):
+    """numpy where every value is concrete, else jax.numpy."""
+    return np if all(is_concrete(v) for v in values) else jnp
 
 
 def _fmt(x) -> str:
@@ -263,7 +269,9 @@ class Pulse(eqx.Module):
     def describe(self) -> str:
         """Short label: 'DC', 'UP(10.5)', 'BP(5.25,5.25)',
         'two-step(17,4,ratio=0.35)', 'schedule(0:1,5:-1,10:0)'."""
-        s, lv = self.switch_times, self.levels
+        s, lv = concrete_np(self.switch_times), concrete_np(self.levels)  # numpy: no program compiled
+        if s is None or lv is None:  # traced: every number is '?'
+            s, lv = self.switch_times, self.levels
         if self.kind == "dc":
             level = concrete_np(lv[0])
             base = "DC" if level is None or float(level) == 1.0 else f"DC({_fmt(level)})"
@@ -315,7 +323,7 @@ def unipolar(width, rise_time: float = 0.0) -> Pulse:
     """UP(width): level 1 on [0, width), then 0.  width in [0, inf)."""
     _check_width("unipolar", "width", width)
     w = _as_scalar(width, "width")
-    return Pulse(w[None], jnp.array([1.0, 0.0]), rise_time, "unipolar")
+    return Pulse(w[None], np.array([1.0, 0.0]), rise_time, "unipolar")
 
 
 def bipolar(d1, d2, rise_time: float = 0.0) -> Pulse:
@@ -323,7 +331,7 @@ def bipolar(d1, d2, rise_time: float = 0.0) -> Pulse:
     _check_width("bipolar", "d1", d1)
     _check_width("bipolar", "d2", d2)
     a, b = _as_scalar(d1, "d1"), _as_scalar(d2, "d2")
-    return Pulse(jnp.stack([a, a + b]), jnp.array([1.0, -1.0, 0.0]), rise_time, "bipolar")
+    return Pulse(_xp(a, b).stack([a, a + b]), np.array([1.0, -1.0, 0.0]), rise_time, "bipolar")
 
 
 def two_step(width1, width2, ratio, rise_time: float = 0.0) -> Pulse:
@@ -336,8 +344,9 @@ def two_step(width1, width2, ratio, rise_time: float = 0.0) -> Pulse:
     _check_width("two_step", "width2", width2)
     _check_width("two_step", "ratio", ratio)
     a, b, q = _as_scalar(width1, "width1"), _as_scalar(width2, "width2"), _as_scalar(ratio, "ratio")
-    levels = jnp.stack([jnp.ones_like(q), jnp.sqrt(q), jnp.zeros_like(q)])
-    return Pulse(jnp.stack([a, a + b]), levels, rise_time, "two_step")
+    xp = _xp(a, b, q)
+    levels = xp.stack([xp.ones_like(q), xp.sqrt(q), xp.zeros_like(q)])
+    return Pulse(xp.stack([a, a + b]), levels, rise_time, "two_step")
 
 
 def schedule(times, amplitudes, rise_time: float = 0.0) -> Pulse:

@@ -122,7 +122,8 @@ def rule(n: int, nodes_per_panel: int = 4, panel_order: int = 16, pole_levels: i
     """The quadrature rule for n intervals (cached per resolution)."""
     if n % nodes_per_panel:
         raise ValueError(f"nodes_per_panel = {nodes_per_panel} must divide n = {n}")
-    return Rule(*(jnp.asarray(a) for a in _rule_arrays(n, nodes_per_panel, panel_order, pole_levels)))
+    # device_put, not jnp.asarray: no program compiled per array shape
+    return Rule(*(jax.device_put(a) for a in _rule_arrays(n, nodes_per_panel, panel_order, pole_levels)))
 
 
 class Sources(eqx.Module):

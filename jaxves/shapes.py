@@ -586,6 +586,11 @@ def solution_shape(solution: StressFreeSolution, n: int = 64) -> Shape:
     """The Shape of a ``solve_stress_free`` solution: unit volume, centred, n + 1 equal-arclength nodes."""
     if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < MIN_N or n % N_MULTIPLE:
         raise ValueError(f"n = {n!r} must be an integer multiple of {N_MULTIPLE} and >= {MIN_N}")
+    return _sampled(solution, int(n))
+
+
+def _sampled(solution: StressFreeSolution, n: int) -> Shape:
+    """``solution_shape`` without the check of n (any even n: the equal-arclength nodes sigma_j = j / n)."""
     c = solution.coefficients
     m = c.shape[-1]
     if is_concrete(c):  # numpy: no compile
@@ -671,11 +676,9 @@ def spheroid_aspect_ratio(nu: float, branch: str = "prolate") -> float:
 @functools.lru_cache(maxsize=64)
 def _initial_shape_cached(nu: float, n: int, start: str, branch: str) -> Shape:
     n_solve = max(n, INITIAL_SHAPE_N)
-    if start == "stress-free":
-        shape = stress_free_shape(nu, branch, n=n_solve)
-    else:
-        shape = spheroid(spheroid_aspect_ratio(nu, branch), n=n_solve)
-    return with_resolution(shape, n)
+    if start == "stress-free":  # the curve solved at n_solve, sampled at the run's n: no resampling
+        return _sampled(solve_stress_free(nu, branch, n=n_solve), n)
+    return with_resolution(spheroid(spheroid_aspect_ratio(nu, branch), n=n_solve), n)
 
 
 def initial_shape(nu, n: int, start: str = "stress-free", branch: str = "prolate") -> Shape:
@@ -684,8 +687,10 @@ def initial_shape(nu, n: int, start: str = "stress-free", branch: str = "prolate
 
     start: 'stress-free' (minimum of the Helfrich energy at reduced volume nu, ``stress_free_shape``)
     or 'spheroid' (the spheroid of reduced volume nu); branch: 'prolate' or 'oblate'. The shape is
-    computed at max(n, INITIAL_SHAPE_N) intervals and resampled to n (spectral interpolation, equal
-    arclength), so every entry point starts from the same curve; cached per (nu, n, start, branch).
+    computed at max(n, INITIAL_SHAPE_N) intervals, so every entry point starts from the same curve:
+    the stress-free curve is sampled at the n + 1 equal-arclength nodes of the run (its tangent-angle
+    modes give the curve between the nodes), the spheroid resampled to n (spectral interpolation, equal
+    arclength); cached per (nu, n, start, branch).
     """
     if start not in STARTS:
         raise ValueError(f"start = {start!r} is not one of {STARTS}")

@@ -117,3 +117,37 @@ def test_simulate_compiles_its_chunk_program_once(start16, numerics, caplog):
     assert result.ok and result.frame_t.size == 21  # 7 chunks at least
     requests = [r for r in caplog.records if r.getMessage().startswith(f"Compiling jit({program})")]
     assert len(requests) == 1
+
+
+def test_a_fresh_run_compiles_only_the_start_and_the_stepping_program():
+    """In a fresh process, the user's path (a preset's pulse, ``initial_shape`` at the run's n, simulate)
+    compiles two programs: the start (driver._start) and the chunk (solver.advance). No small program
+    is compiled for a staged array, a resampling or a pulse's arithmetic (each costs 10-400 ms of a
+    fresh process, benchmarks/results/speed.md, section 1). A fresh interpreter, since this process
+    has compiled them all already."""
+    import subprocess
+    import sys
+
+    code = """if True:
+        import logging
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        jax.config.update("jax_log_compiles", True)
+        names = []
+        class Collect(logging.Handler):
+            def emit(self, record):
+                text = record.getMessage()
+                if text.startswith("Finished XLA compilation of jit("):
+                    names.append(text.split("jit(", 1)[1].split(")", 1)[0])
+        logging.getLogger("jax").addHandler(Collect())
+        import jaxves
+        from jaxves import presets
+        preset = presets.get("up-tm")
+        shape = jaxves.initial_shape(0.9, 16)
+        result = jaxves.simulate(shape, preset.make_physics(), preset.pulse, 0.5,
+                                 jaxves.Numerics(n=16, dt=0.05, optimise=False))
+        print(result.status, sorted(names))
+    """
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.split("\n")[-2] == "0 ['_start', 'advance']", out.stdout
