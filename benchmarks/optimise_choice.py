@@ -67,12 +67,12 @@ def report(results: dict, command: str) -> str:
              f"compiled {COMPILES} times per option set and run {ROUNDS} times, taking turns, the fastest kept "
              "(wall seconds).", "",
              "| n | optimised compile s | quick compile s | optimised ms/step | quick ms/step | quick / optimised step "
-             "| break-even steps | break-even steps x (n/32)^2 |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| break-even steps |",
+             "|---|---|---|---|---|---|---|"]
     for n, r in results.items():
         c, s, b = r["compile_s"], r["step_ms"], r["break_even_steps"]
         lines.append(f"| {n} | {c['optimised']:.2f} | {c['quick']:.2f} | {s['optimised']:.3f} | {s['quick']:.3f} | "
-                     f"{s['quick'] / s['optimised']:.2f} | {b:.0f} | {b * (int(n) / 32) ** 2:.0f} |")
+                     f"{s['quick'] / s['optimised']:.2f} | {b:.0f} |")
     lines += ["", "A run of fewer steps than the break-even reaches its result sooner with the quick program "
               "(its longer steps cost less than the optimised compile); a longer run, or a program used again "
               "(a sweep, a fit, a notebook's reruns), sooner with the optimised one."]
