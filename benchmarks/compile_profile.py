@@ -183,17 +183,19 @@ def measure(with_options: bool) -> dict:
                 variants=variants_compiled() if with_options else None)
 
 
-def options_tried(staged, inputs) -> dict:
-    """Per OPTION_SETS entry (on top of the optimised options, QUICK alone): XLA's compile (wall s) and
-    the step time (ms per step, the fastest of ROUNDS runs of the chunk, the sets taking turns)."""
+def options_tried(staged, inputs, option_sets=OPTION_SETS, compiles=1) -> dict:
+    """Per ``option_sets`` entry (on top of the optimised options, QUICK alone): XLA's compile (wall s,
+    the fastest of ``compiles``, the sets taking turns) and the step time (ms per step, the fastest of
+    ROUNDS runs of the chunk, the sets taking turns)."""
     wide = compilation.options(False) or {}
-    programs, compile_s = {}, {}
-    for label, extra in OPTION_SETS:
-        options = extra if extra is compilation.QUICK else {**wide, **(extra or {})}
-        jax.clear_caches()  # a set compiled before (section 2) is compiled again
-        start = time.perf_counter()
-        programs[label] = staged.compile(compiler_options=options)
-        compile_s[label] = time.perf_counter() - start
+    programs, compile_s = {}, {label: np.inf for label, _ in option_sets}
+    for _ in range(compiles):
+        for label, extra in option_sets:
+            options = extra if extra is compilation.QUICK else {**wide, **(extra or {})}
+            jax.clear_caches()  # a set compiled before (section 2) is compiled again
+            start = time.perf_counter()
+            programs[label] = staged.compile(compiler_options=options)
+            compile_s[label] = min(compile_s[label], time.perf_counter() - start)
     step_ms = {label: np.inf for label in programs}
     for _ in range(ROUNDS):
         for label, program in programs.items():

@@ -3,7 +3,7 @@
 For each n, simulate's first chunk of UP(t_m) (dt = 0.05, 200 steps, the mirror path:
 ``compile_profile.first_chunk``) is compiled optimised (``compilation.options(False)``) and quick
 (``compilation.QUICK``, ``Numerics(optimise=False)``), each ``COMPILES`` times taking turns (JAX's
-caches cleared before each, the fastest kept), and each program runs the chunk ``ROUNDS`` times,
+caches cleared before each, the fastest kept), and each program runs the chunk ``ROUNDS`` (5) times,
 taking turns (wall time on this machine's cores, as a user's run; the fastest kept). The
 optimised program pays off after
 
@@ -21,9 +21,8 @@ import json
 import os
 import platform
 import sys
-import time
 
-from compile_profile import CHUNK, first_chunk  # configures float64, no compilation cache
+from compile_profile import CHUNK, ROUNDS, first_chunk, options_tried  # configures float64, no compilation cache
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
@@ -32,27 +31,17 @@ from jaxves import compilation, solver  # noqa: E402
 
 HERE = os.path.dirname(os.path.abspath(__file__))
 NS = (16, 24, 32, 48)
-COMPILES, ROUNDS = 2, 5
+COMPILES = 2
+#: the two programs, as ``compile_profile.options_tried`` takes them (None: the optimised options)
+OPTION_SETS = (("optimised", None), ("quick", compilation.QUICK))
 
 
 def measure(n: int) -> dict:
     """Compile seconds and ms per step of both programs at n, and the break-even steps."""
     inputs = first_chunk(n=n)
-    staged = solver.advance.lower(*inputs)
-    sets = dict(optimised=compilation.options(False), quick=compilation.QUICK)
-    compile_s, programs = {k: np.inf for k in sets}, {}
-    for _ in range(COMPILES):
-        for label, options in sets.items():
-            jax.clear_caches()
-            start = time.perf_counter()
-            programs[label] = staged.compile(compiler_options=options)
-            compile_s[label] = min(compile_s[label], time.perf_counter() - start)
-    step_ms = {k: np.inf for k in sets}
-    for _ in range(ROUNDS):
-        for label, program in programs.items():
-            start = time.perf_counter()
-            jax.block_until_ready(program(*inputs))
-            step_ms[label] = min(step_ms[label], 1e3 * (time.perf_counter() - start) / CHUNK)
+    tried = options_tried(solver.advance.lower(*inputs), inputs, OPTION_SETS, COMPILES)
+    compile_s = {label: tried[label]["compile"] for label, _ in OPTION_SETS}
+    step_ms = {label: tried[label]["step_ms"] for label, _ in OPTION_SETS}
     saving = step_ms["quick"] - step_ms["optimised"]
     extra = compile_s["optimised"] - compile_s["quick"]
     return dict(compile_s=compile_s, step_ms=step_ms,

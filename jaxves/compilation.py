@@ -8,10 +8,13 @@ resampling).
 
 ``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
 LLVM at optimisation level 1: the programs that run once use them; the stepping program's XLA
-compile at n = 24 takes 0.6x the time with them, at 1.5-1.9x the time per step
-(benchmarks/results/compile_profile.md, section 3, and speed.md, section 5: 1.90 s against 3.15 s,
-1.94x per step on one core; XLA's other options measured there save nothing or cost as much per
-step), which is why it uses them only when asked
+compile at n = 24 takes 0.6x the time with them, at 1.5-2.1x the time per step
+(benchmarks/results/compile_profile.md, section 3, and speed.md, section 5: 1.67 s against 3.15 s,
+2.14x per step on one core; XLA's other options measured there save nothing or cost as much per
+step). A single run of fewer steps than the break-even of benchmarks/results/optimise_choice.md
+(~10400 / 5500 / 4100 / 2400 steps at n = 16 / 24 / 32 / 48 on two cores) gets its result sooner
+with them; a program used again (sweeps, fits, reruns) pays off optimised, which is why the stepping
+program uses them only when asked
 (``Numerics(optimise=False)``: short runs, first looks, notebooks being edited, tests; it applies to
 ``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``; the gradients
 of ``jaxves.design.value_and_grad`` take ``optimise=False`` for the same).

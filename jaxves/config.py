@@ -162,8 +162,9 @@ class Numerics(eqx.Module):
         every pulse segment. rtol = 0 (default): the planned fixed steps above.
     max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
     optimise: compile the stepping program with XLA's full optimisation (True, default) or
-        quickly (False: ``jaxves.compilation.QUICK``; on the CPU ~0.6x the XLA compile time
-        and 1.5-2.2x the time per step, docs/speed.md): for short runs and first looks.
+        quickly (False: ``jaxves.compilation.QUICK``; on the CPU ~0.55x the XLA compile time
+        and 1.4-2.1x the time per step, docs/speed.md): a single run shorter than ~5500 steps at
+        n = 24 (~4100 at n = 32) gets its result sooner (benchmarks/results/optimise_choice.md).
     """
 
     n: int = eqx.field(static=True, default=32)
