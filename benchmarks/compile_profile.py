@@ -8,7 +8,7 @@ This process has no compilation cache.
    each part of the code contributes, from the source locations JAX records (the ring kernels, the
    membrane force and its Jacobian, the relabelling, the dense output, the per-step scalars, ...).
 2. XLA's compile of it, optimised (``compilation.options(False)``, what simulate uses) and with the
-   quick options (``compilation.QUICK``, ``Numerics(optimise=False)``): wall and CPU seconds, and
+   quick options (``compilation.QUICK``, ``Numerics(compile="quick")``): wall and CPU seconds, and
    the phases from XLA's own trace events (``jax.profiler``, no Python tracer): the HLO passes,
    the emission of the kernels (one thread) and the code generation of the kernels (XLA's codegen
    threads, one per core), with the number of kernels and the CPU milliseconds per kernel;
@@ -53,7 +53,7 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 REPEATS = 3
 #: XLA options tried on the stepping program (section 3): the compile against the step time
 OPTION_SETS = (("optimised (what simulate uses)", None),
-               ("quick (Numerics(optimise=False))", compilation.QUICK),
+               ("quick (Numerics(compile='quick'))", compilation.QUICK),
                ("loop emitters, LLVM -O3", {"xla_cpu_use_fusion_emitters": False}),
                ("loop emitters, LLVM -O2", {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 2}),
                ("fusion emitters, LLVM -O2", {"xla_backend_optimization_level": 2}),

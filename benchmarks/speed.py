@@ -7,22 +7,22 @@ own jaxves (the revision is checked out with ``git worktree`` in a temporary
 folder):
 
 1. fresh process: Python start to result for UP(t_m), beta = 2, to t = 44 at
-   n = 24, dt = 0.05 (the cheapest setting with aspect-ratio error <= 1e-3,
+   n = 24, dt = 0.05, with each tree's default Numerics otherwise (the cheapest setting with aspect-ratio error <= 1e-3,
    benchmarks/results/work_precision.json) from the stress-free shape at n = 24
    (``jaxves.initial_shape``, what every entry point starts from), without a
    compilation cache; the result's time (the wall clock in the child) and the
    process's end (the interpreter's shut-down included) from the spawn; per compiled
    program, the seconds of tracing, lowering and XLA compilation (jax_log_compiles);
-2. step time: DC beta = 2 to t = 44 at n = 32, dt = 0.025 (the issue's setting),
-   CPU ms per step on the second call, on one core (the process pinned to it:
+2. step time: DC beta = 2 to t = 44 at n = 32, dt = 0.025 (the issue's setting), the
+   stepping program compiled optimised in both trees, CPU ms per step on the second call, on one core (the process pinned to it:
    XLA's CPU runtime keeps a second thread even with one Eigen thread);
 3. the stages of one step: ``benchmarks/profile_step.py --n 32`` of each tree, on one core;
 4. sweep throughput: ``jaxves.sweep.run_sweep`` of 64 UP members (8 beta x 8 widths)
    at n = 24, dt = 0.05, t_end = 44 on 2 host devices; the second sweep (compiled)
    gives simulations per hour of wall time;
-5. measurements 1 and 2 in this tree with ``Numerics(optimise=False)`` (the stepping
-   program compiled with ``jaxves.compilation.QUICK``); measurement 4 in this tree with
-   error-controlled steps (rtol = 1e-6).
+5. measurement 1 in this tree with the stepping program compiled optimised and quickly
+   (``Numerics(compile="optimised")``, ``"quick"``: ``jaxves.compilation.QUICK``), measurement 2
+   quickly; measurement 4 in this tree with error-controlled steps (rtol = 1e-6).
 
     python benchmarks/speed.py --before e348a73      # -> benchmarks/results/speed.md / .json
 """
@@ -43,20 +43,29 @@ HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 COMPILE_LOG = re.compile(r"Finished (tracing|jaxpr to MLIR module conversion|XLA compilation) (?:of )?(?:jit\()?(\w+)\)?"
                          r"(?: for jit)? in ([0-9.e-]+) sec")
-QUICK_KINDS = ("fresh-quick", "step-quick")  # this tree with Numerics(optimise=False)
-AFTER_KINDS = QUICK_KINDS + ("sweep-adaptive",)  # measured in this tree only
+#: measured in this tree only: fresh and step with the compile named after the dash, the adaptive sweep
+AFTER_KINDS = ("fresh-optimised", "fresh-quick", "step-quick", "sweep-adaptive")
+#: the stepping program's compile of each kind (``_compile``); 'default': the tree's default Numerics
+COMPILE_OF = {"fresh": "default", "step": "optimised"}
 #: the sweep of measurement 4: SWEEP_SIDE beta x SWEEP_SIDE widths (64 members: 4 chunks of 8 per device)
 SWEEP_SIDE = 8
 PHASES = {"tracing": "trace", "jaxpr to MLIR module conversion": "lower", "XLA compilation": "compile"}
 
 
 # ----------------------------------------------------------------------------- children (one tree each)
-def _quick(optimise):
-    """The Numerics keyword of a quick stepping program (none when optimised: the earlier tree lacks it)."""
-    return {} if optimise else dict(optimise=False)
+def _compile(choice):
+    """The Numerics keyword for the stepping program's compile ``choice`` ('default', 'optimised' or
+    'quick') in the imported tree: ``compile`` where it has that field, else the earlier bool ``optimise``."""
+    import jaxves
+
+    if choice == "default":
+        return {}
+    if "compile" in jaxves.Numerics.__dataclass_fields__:
+        return dict(compile=choice)
+    return dict(optimise=choice == "optimised")
 
 
-def _child_fresh(optimise=True):
+def _child_fresh(choice="default"):
     """Measurement 1 (this process is fresh): seconds from start and per-program compile times."""
     import logging
 
@@ -84,7 +93,7 @@ def _child_fresh(optimise=True):
     shape = jaxves.initial_shape(0.9, 24)
     shaped = time.perf_counter()
     result = jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0,
-                             numerics=jaxves.Numerics(n=24, dt=0.05, **_quick(optimise)), throw=False)
+                             numerics=jaxves.Numerics(n=24, dt=0.05, **_compile(choice)), throw=False)
     ar = float(np.asarray(result.aspect_ratio)[-1])
     done = time.perf_counter()
     result_clock = time.time()
@@ -92,10 +101,10 @@ def _child_fresh(optimise=True):
     for phase, name, seconds in records:
         programs.setdefault(name, dict(trace=0.0, lower=0.0, compile=0.0))[phase] += seconds
     return dict(shape=shaped - imported, simulate=done - shaped, ar=ar, cpu=time.process_time(),
-                programs=programs, result_clock=result_clock)
+                programs=programs, result_clock=result_clock, compile=result.metadata.get("compile", "optimised"))
 
 
-def _child_step(optimise=True):
+def _child_step(choice="optimised"):
     """Measurement 2: CPU ms per step of the second DC beta = 2 run at n = 32, dt = 0.025, on one core."""
     os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})  # XLA's runtime thread too: CPU = wall
     import jax
@@ -111,7 +120,7 @@ def _child_step(optimise=True):
 
     preset = presets.get("dc-beta2")
     shape = jaxves.stress_free_shape(0.9, "prolate", n=32)
-    numerics = jaxves.Numerics(n=32, dt=0.025, **_quick(optimise))
+    numerics = jaxves.Numerics(n=32, dt=0.025, **_compile(choice))
 
     def run():
         return jaxves.simulate(shape, preset.make_physics(), preset.pulse, 44.0, numerics=numerics, throw=False)
@@ -158,8 +167,9 @@ def _child_sweep(out_dir, adaptive=False):
 def child(kind, out_dir):
     if kind.startswith("sweep"):
         result = _child_sweep(out_dir, adaptive=kind == "sweep-adaptive")
-    else:  # "-quick": Numerics(optimise=False), this tree only
-        result = dict(fresh=_child_fresh, step=_child_step)[kind.split("-")[0]](optimise=not kind.endswith("-quick"))
+    else:  # "fresh", "step", or with the compile after a dash (this tree only)
+        what, _, choice = kind.partition("-")
+        result = dict(fresh=_child_fresh, step=_child_step)[what](choice or COMPILE_OF[what])
     print("RESULT " + json.dumps(result))
 
 
@@ -211,7 +221,7 @@ def measure(trees, repeats, fresh_repeats, scratch):
                 print(f"{label} {kind} {k}: {json.dumps(results[label][kind][-1])[:300]}", flush=True)
     for kind in AFTER_KINDS:
         results["after"][kind] = []
-        for k in range(fresh_repeats if kind == "fresh-quick" else repeats):
+        for k in range(fresh_repeats if kind.startswith("fresh") else repeats):
             out_dir = os.path.join(scratch, f"after-{kind}-{k}")
             os.makedirs(out_dir)
             results["after"][kind].append(run_child(trees["after"], kind, out_dir))
@@ -238,7 +248,9 @@ def report(results, before, command):
              "each measurement in fresh subprocesses, interleaved, the fastest of "
              f"{len(b['fresh'])} repeats (fresh process) or {len(b['step'])} (the rest). CPU = process time, "
              "wall = elapsed.", "",
-             "## 1. A fresh process: UP(t_m), n = 24, dt = 0.05, to t = 44, no compilation cache", ""]
+             "## 1. A fresh process: UP(t_m), n = 24, dt = 0.05, to t = 44, no compilation cache", "",
+             f"Each tree's default Numerics otherwise; the stepping program compiled {fb['compile']} (before) and "
+             f"{fa['compile']} (after).", ""]
     rows = [["", "before", "after", "after / before"]]
     for key, name in (("to_result", "Python start to result, wall s"), ("process_wall", "Python start to exit, wall s"),
                       ("shape", "stress-free shape (initial_shape), wall s"),
@@ -301,22 +313,24 @@ def report(results, before, command):
                     ["simulations per hour", f"{wa['sims_per_hour']:.0f}", f"{wq['sims_per_hour']:.0f}",
                      f"{wq['sims_per_hour'] / wa['sims_per_hour']:.2f}"]])
     lines += ["", f"Largest difference of the final aspect ratios, rtol = 1e-6 against dt = 0.05: {diff:.1e}."]
-    fq, sq = best(a["fresh-quick"], "to_result"), best(a["step-quick"], "ms_per_step")
-    lines += ["", "## 5. The stepping program compiled quickly: Numerics(optimise=False), this tree", "",
-              "Measurements 1 and 2 again with the stepping program compiled with jaxves.compilation.QUICK "
-              "(the one-off programs use it in both columns).", ""]
-    rows = [["", "optimise=True", "optimise=False", "False / True"]]
+    fo, fq = best(a["fresh-optimised"], "to_result"), best(a["fresh-quick"], "to_result")
+    sq = best(a["step-quick"], "ms_per_step")
+    lines += ["", "## 5. The stepping program's compile, this tree: optimised and quick (jaxves.compilation.QUICK)", "",
+              "Measurement 1 with Numerics(compile='optimised') and compile='quick' (the default 'auto' of section 1 "
+              f"took {fa['compile']}), measurement 2 with compile='quick' against section 2's optimised program "
+              "(the one-off programs are compiled quickly in every column).", ""]
+    rows = [["", "optimised", "quick", "quick / optimised"]]
     for key, name in (("to_result", "1. Python start to result, wall s"), ("process_wall", "1. Python start to exit, wall s"),
                       ("simulate", "1. simulate (compile + run), wall s")):
-        rows.append([name, f"{fa[key]:.2f}", f"{fq[key]:.2f}", f"{fq[key] / fa[key]:.2f}"])
+        rows.append([name, f"{fo[key]:.2f}", f"{fq[key]:.2f}", f"{fq[key] / fo[key]:.2f}"])
     rows += [["1. advance: trace / lower / compile s",
               *(" / ".join(f"{f['programs']['advance'][p]:.2f}" for p in ("trace", "lower", "compile"))
-                for f in (fa, fq)), ""],
+                for f in (fo, fq)), ""],
              ["2. CPU ms per step", f"{sa['ms_per_step']:.3f}", f"{sq['ms_per_step']:.3f}",
               f"{sq['ms_per_step'] / sa['ms_per_step']:.2f}"],
              ["2. first call CPU s (compile + run)", f"{sa['first_cpu']:.2f}", f"{sq['first_cpu']:.2f}",
               f"{sq['first_cpu'] / sa['first_cpu']:.2f}"],
-             ["final aspect ratios, diff", "", "", f"{abs(fq['ar'] - fa['ar']):.1e} / {abs(sq['ar'] - sa['ar']):.1e}"]]
+             ["final aspect ratios, diff", "", "", f"{abs(fq['ar'] - fo['ar']):.1e} / {abs(sq['ar'] - sa['ar']):.1e}"]]
     lines += table(rows)
     return "\n".join(lines) + "\n"
 

@@ -8,16 +8,16 @@ resampling).
 
 ``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
 LLVM at optimisation level 1: the programs that run once use them; the stepping program's XLA
-compile at n = 24 takes 0.6x the time with them, at 1.5-2.1x the time per step
-(benchmarks/results/compile_profile.md, section 3, and speed.md, section 5: 1.67 s against 3.15 s,
-2.14x per step on one core; XLA's other options measured there save nothing or cost as much per
-step). A single run of fewer steps than the break-even of benchmarks/results/optimise_choice.md
-(~10400 / 5500 / 4100 / 2400 steps at n = 16 / 24 / 32 / 48 on two cores) gets its result sooner
-with them; a program used again (sweeps, fits, reruns) pays off optimised, which is why the stepping
-program uses them only when asked
-(``Numerics(optimise=False)``: short runs, first looks, notebooks being edited, tests; it applies to
-``jaxves.solve``, ``jaxves.simulate``, sweeps and the fits of ``jaxves.inference``; the gradients
-of ``jaxves.design.value_and_grad`` take ``optimise=False`` for the same).
+compile takes ~0.55x the time with them, at ~1.5x the time per step (benchmarks/results/
+optimise_choice.md; compile_profile.md, section 3: XLA's other options measured there save nothing or
+cost as much per step). A program that runs fewer steps than the break-even (``BREAK_EVEN_STEPS``)
+gets its result sooner with them; a program used again (sweeps, fits, reruns) pays off optimised.
+``Numerics.compile`` chooses: 'quick', 'optimised', or 'auto' (default), which the entry points that
+plan their steps resolve by the steps planned (``chosen``: ``jaxves.solve`` and ``jaxves.simulate``
+by the run's steps, sweeps by all members' steps); error-controlled steps and the fits of
+``jaxves.inference`` take 'optimised' for 'auto' (a program staged inside another, under jit, vmap or
+grad, takes the enclosing program's options). The gradients of
+``jaxves.design.value_and_grad`` take ``optimise=False`` for the quick compile.
 
 Optimised programs on a CPU with AVX-512 are compiled for its 512-bit vectors (``WIDE``; XLA
 prefers 256 bits by default): the ring kernels and the other elementwise work of a step run 8
@@ -29,6 +29,7 @@ On other back ends than the CPU the options are XLA's defaults (not measured the
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import threading
@@ -59,6 +60,40 @@ def cpu_vector_bits(cpuinfo: str = "/proc/cpuinfo") -> int:
     except OSError:
         return 256
     return 512 if "avx512f" in flags else 256
+
+
+#: path -> {n: steps}: the run length above which the optimised stepping program gives a run's result
+#: sooner than the quick one, (optimised - quick compile) / (quick - optimised step time), measured on two
+#: cores for simulate's chunk of UP(t_m) on the mirror path ('mirror') and the general path ('none')
+#: (benchmarks/results/optimise_choice.md)
+BREAK_EVEN_STEPS = {"mirror": {16: 11347, 24: 5821, 32: 4241, 48: 2888, 64: 1476},
+                    "none": {16: 6843, 24: 2413, 32: 2630, 48: 1028, 64: 717}}
+
+
+def break_even_steps(n: int, symmetry: str = "none") -> float:
+    """``BREAK_EVEN_STEPS`` of the path (symmetry 'mirror', else the general path) at n: interpolated
+    linearly in (log n, log steps), extended with the slope of the end intervals beyond the measured n."""
+    table = BREAK_EVEN_STEPS["mirror" if symmetry == "mirror" else "none"]
+    ns, steps = (np.log(np.asarray(v, dtype=np.float64)) for v in zip(*sorted(table.items())))
+    x = np.log(n)
+    k = int(np.clip(np.searchsorted(ns, x) - 1, 0, ns.size - 2))
+    slope = (steps[k + 1] - steps[k]) / (ns[k + 1] - ns[k])
+    return float(np.exp(steps[k] + slope * (x - ns[k])))
+
+
+def chosen(numerics, steps: int | None):
+    """``numerics`` with ``compile = 'auto'`` resolved for a program that runs ``steps`` steps: 'quick'
+    below ``break_even_steps(numerics.n, numerics.symmetry)``, else 'optimised' (also for steps None: not
+    known before the run). Other settings are returned as they are."""
+    if numerics.compile != "auto":
+        return numerics
+    quick = steps is not None and steps < break_even_steps(numerics.n, numerics.symmetry)
+    return dataclasses.replace(numerics, compile="quick" if quick else "optimised")
+
+
+def is_quick(numerics) -> bool:
+    """True when ``numerics`` asks for the quick compile ('auto' unresolved: the optimised one)."""
+    return numerics.compile == "quick"
 
 
 def options(quick: bool) -> dict | None:
@@ -140,19 +175,19 @@ def compile_ahead(program, *args, **kwargs) -> threading.Thread:
 
 
 def by_numerics(numerics_of):
-    """Decorator: the program compiled optimised unless ``numerics_of(*args, **kwargs).optimise`` is False
-    (then ``QUICK``): for the programs that run the steps (``Numerics.optimise``)."""
+    """Decorator: the program compiled with ``QUICK`` where ``is_quick(numerics_of(*args, **kwargs))``,
+    else optimised: for the programs that run the steps (``Numerics.compile``)."""
     def wrap(fn):
         optimised, quick = jit(fn), jit(fn, quick=True)
 
-        def chosen(args, kwargs):
-            return optimised if numerics_of(*args, **kwargs).optimise else quick
+        def program(args, kwargs):
+            return quick if is_quick(numerics_of(*args, **kwargs)) else optimised
 
         @functools.wraps(fn)
         def call(*args, **kwargs):
-            return chosen(args, kwargs)(*args, **kwargs)
+            return program(args, kwargs)(*args, **kwargs)
 
-        call.lower = lambda *args, **kwargs: chosen(args, kwargs).lower(*args, **kwargs)
+        call.lower = lambda *args, **kwargs: program(args, kwargs).lower(*args, **kwargs)
         return call
 
     return wrap

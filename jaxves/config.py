@@ -21,6 +21,7 @@ from ._checks import format_interval, in_range, is_concrete
 SCHEMES = ("sbdf1", "sbdf2")
 SYMMETRIES = ("auto", "mirror", "none")
 FIELD_MODELS = ("auto", "resolved", "averaged")
+COMPILES = ("auto", "optimised", "quick")
 NODES_PER_PANEL = (1, 2, 4)
 #: n (intervals of the generating curve) must be a multiple of this
 N_MULTIPLE = 4
@@ -50,7 +51,8 @@ RANGES = {
     "max_steps": (1, math.inf, False, False),
 }
 #: fields with a fixed set of values
-CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS}
+CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS,
+           "compile": COMPILES}
 
 
 class Physics(eqx.Module):
@@ -161,10 +163,13 @@ class Numerics(eqx.Module):
         then the largest step and min(switch_start * dt, sqrt(atol + rtol)) the first step of
         every pulse segment. rtol = 0 (default): the planned fixed steps above.
     max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
-    optimise: compile the stepping program with XLA's full optimisation (True, default) or
-        quickly (False: ``jaxves.compilation.QUICK``; on the CPU ~0.55x the XLA compile time
-        and 1.4-2.1x the time per step, docs/speed.md): a single run shorter than ~5500 steps at
-        n = 24 (~4100 at n = 32) gets its result sooner (benchmarks/results/optimise_choice.md).
+    compile: how the stepping program is compiled: 'optimised' (XLA's full optimisation), 'quick'
+        (``jaxves.compilation.QUICK``: on the CPU ~0.55x the XLA compile time at ~1.5x the time per
+        step) or 'auto' (default): the entry points that plan their steps (``jaxves.solve``,
+        ``jaxves.simulate``, sweeps) take 'quick' for a program that runs fewer steps than the
+        measured break-even (``jaxves.compilation.break_even_steps``: ~5500 at n = 24, ~4100 at
+        n = 32), where it gives the result sooner, and 'optimised' otherwise (also for
+        error-controlled steps, whose count is not known before the run, and for fits).
     """
 
     n: int = eqx.field(static=True, default=32)
@@ -186,7 +191,7 @@ class Numerics(eqx.Module):
     rtol: float = eqx.field(static=True, default=0.0)
     atol: float = eqx.field(static=True, default=1e-6)
     max_steps: int = eqx.field(static=True, default=100_000)
-    optimise: bool = eqx.field(static=True, default=True)
+    compile: str = eqx.field(static=True, default="auto")
 
     def __check_init__(self):
         _check_fields(self)

@@ -373,7 +373,7 @@ def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = Fals
     like jax.value_and_grad. mode "forward" uses jacfwd (p tangents, no tape),
     "reverse" jax.value_and_grad (one backward pass; memory bounded by the
     Experiment's checkpointing). ``optimise=False``: the program compiled quickly (``jaxves.compilation``,
-    like ``Numerics(optimise=False)``): for short runs whose compile dominates.
+    like ``Numerics(compile="quick")``): for short runs whose compile dominates.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")

@@ -131,7 +131,6 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     check_range("frames_per_chunk", frames_per_chunk, 1)
     numerics = fieldmodel.resolve(shape, physics, pulse, t_end, numerics)
     pulse_steps, omega = field_drive(pulse, numerics)
-    stepper = make_step(physics, numerics, omega=omega)
     if numerics.adaptive:
         if checkpoint is not None:
             raise ValueError("checkpoint needs planned fixed steps (numerics.rtol = 0)")
@@ -141,6 +140,8 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
         _, dts, levels = (np.asarray(x) for x in pulse_steps.step_times(t_end, n_steps, step_ramp(pulse_steps, numerics)))
         restarts = pulse_steps.restarts(n_steps)
         level0 = levels[0]
+    numerics = compilation.chosen(numerics, None if numerics.adaptive else dts.size)
+    stepper = make_step(physics, numerics, omega=omega)
     times = frame_times(t_end, save_every)
     steps_per_chunk, frames_per_chunk = int(steps_per_chunk), int(frames_per_chunk)
     # the first chunk's program compiles on another core while the start is computed (on blank inputs of
@@ -162,7 +163,7 @@ def simulate(shape, physics, pulse, t_end, numerics=None, save_every=None, *, th
     if abs(float(nu_shape) - float(physics.nu)) > 1e-3:
         warnings.warn(f"the initial shape has reduced volume {float(nu_shape):.4f}, physics.nu = {float(physics.nu):.4f}")
     metadata = dict(pulse=pulse.describe(), t_end=t_end, n=numerics.n, dt=numerics.dt, scheme=numerics.scheme,
-                    symmetry=numerics.symmetry, field_model=numerics.field_model,
+                    symmetry=numerics.symmetry, field_model=numerics.field_model, compile=numerics.compile,
                     **(dict(rtol=numerics.rtol, atol=numerics.atol) if numerics.adaptive else dict(steps=int(dts.size))))
     if physics.poration is not None:
         metadata["poration"] = dict(resting_density=physics.poration.resting_density, volts=physics.poration.volts)

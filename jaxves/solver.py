@@ -359,6 +359,7 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     if numerics.adaptive:
         if isinstance(pulse, Pulse):  # one compiled program for DC, UP, BP and two-step pulses
             pulse = pulse.padded(max(pulse.n_switches, ADAPTIVE_SWITCHES), t_end)
+        numerics = compilation.chosen(numerics, None)
         sol = _solve_adaptive(make_step(physics, numerics, omega=omega), pulse, adaptive.limits(pulse, numerics), shape,
                               t_end, ts, frame_ts, saveat.steps)
         return _thrown(sol) if throw else sol
@@ -371,7 +372,7 @@ def solve(shape: Shape, physics: Physics, pulse, t_end, numerics: Numerics | Non
     pad = -total % group
     dts, levels = jnp.pad(dts, (0, pad)), jnp.pad(levels, (0, pad))
     restarts = jnp.pad(jnp.asarray(pulse.restarts(n_steps)), (0, pad))
-    stepper = make_step(physics, numerics, omega=omega)
+    stepper = make_step(physics, compilation.chosen(numerics, total), omega=omega)
     sol = _solve(stepper, shape, dts, levels, restarts, ts, frame_ts, saveat.steps, group, total)
     return _thrown(sol) if throw else sol
 

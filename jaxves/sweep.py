@@ -339,7 +339,7 @@ def _batched_fn(numerics: Numerics, unit: bool, t_end: float, batching: str, dev
     spec = PartitionSpec("batch")
     if len(devices) > 1:
         local = jax.shard_map(local, mesh=mesh, in_specs=(spec,), out_specs=spec, check_vma=False)
-    fn = jax.jit(local, compiler_options=compilation.options(not numerics.optimise))
+    fn = jax.jit(local, compiler_options=compilation.options(compilation.is_quick(numerics)))
     entry = (fn, NamedSharding(mesh, spec))
     _COMPILED[key] = entry
     return entry
@@ -625,7 +625,7 @@ class _SweepPlan:
     z0: np.ndarray
     init: dict  # initial aspect_ratio, pole_ratio, area, volume (members,)
     start: str  # the branch, or 'given shape'
-    numerics: Numerics  # with the symmetry resolved
+    numerics: Numerics  # with the symmetry and the compile resolved (by all members' padded steps)
     t_end: float
     series_t: np.ndarray  # times of the saved series
 
@@ -654,7 +654,8 @@ def _plan_members(base_physics, make_pulse, grid, product, t_end, numerics, shap
         params=params, grid_shape=grid_shape, product=product, phys_names=phys_names, pulse_names=pulse_names,
         physics_values=values, physics=physics, unit=bool(np.all(values["lam"] == 1.0)), pulses=pulse_list,
         drives=drives, dts=dts, levels=levels, restarts=restarts, steps=steps, r0=r0, z0=z0, init=init,
-        start=branch if shape is None else "given shape", numerics=_resolved_numerics(r0, z0, numerics),
+        start=branch if shape is None else "given shape",
+        numerics=compilation.chosen(_resolved_numerics(r0, z0, numerics), None if numerics.adaptive else dts.size),
         t_end=t_end, series_t=_series_times(t_end, series_dt))
 
 

@@ -19,7 +19,7 @@ SETUP = units.seed_typical().replace(kappa_b=1e-18, E0=units.kv_per_cm(0.16803))
 TRUTH = {"kappa_b": 1e-18, "C_m": 1e-2}
 # a short unipolar pulse and the relaxation after it, at a coarse resolution (the fit and the synthetic
 # data use the same discretisation: what is tested is the estimator, not the discretisation error)
-NUMERICS = Numerics(n=12, dt=0.2, optimise=False)  # the quick compile: these tests are compile-bound
+NUMERICS = Numerics(n=12, dt=0.2, compile="quick")  # the quick compile: these tests are compile-bound
 PULSE = pulses.unipolar(0.0525)  # 52.5 ms = t_m / 2
 TIMES = np.linspace(0.004, 0.2, 40)
 
@@ -138,7 +138,7 @@ def test_model_jacobian_matches_central_differences():
         return inference.model_values(setting, x, TIMES, n_steps=n_steps)[0]
 
     s0 = jnp.array([x0[n] if n in inference.LINEAR else math.log(x0[n]) for n in names])
-    quick = compilation.options(not NUMERICS.optimise)
+    quick = compilation.options(compilation.is_quick(NUMERICS))
     jac = np.asarray(jax.jit(jax.jacfwd(model), compiler_options=quick)(s0))
     f = jax.jit(model, compiler_options=quick)
     h = 1e-5
@@ -216,7 +216,7 @@ width = "52.5 ms"
 [numerics]
 n = 12
 dt = 0.2
-optimise = false
+compile = "quick"
 """
 
 

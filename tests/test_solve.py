@@ -9,7 +9,7 @@ import jaxves
 from jaxves import design, pulses, sweep
 from jaxves.integrate import make_step
 
-NUM = jaxves.Numerics(n=16, dt=0.1, optimise=False)
+NUM = jaxves.Numerics(n=16, dt=0.1, compile="quick")
 T_END = 2.0
 
 

@@ -248,7 +248,7 @@ def test_refine_stops_separates_resolution_limits_from_converged_stops(tmp_path)
     first step at every level (beta = 1e4) stops at the same time (within 0.05) at both levels: a converged
     stop, drawn as its own category by with_refinements. A completed member marked sharpened (its
     peak_resolution set above the limit) is rerun and completes at the first level."""
-    quick = dict(n=16, optimise=False)
+    quick = dict(n=16, compile="quick")
     grid = {"beta": np.array([1.0, 1e4, 1.0])}
     ds = sweep.run_sweep(BASE, lambda: pulses.unipolar(0.78), grid, T_END,
                          jaxves.Numerics(dt=0.1, max_area_drift=1e-6, **quick), str(tmp_path / "map.nc"))

@@ -22,7 +22,7 @@ import jaxves
 from jaxves import pulses, runtime, sweep
 
 T_END = 2.0
-NUMERICS = jaxves.Numerics(n=12, dt=0.1, optimise=False)  # quick compile: every process of every job compiles
+NUMERICS = jaxves.Numerics(n=12, dt=0.1, compile="quick")  # quick compile: every process of every job compiles
 BASE = jaxves.Physics(nu=0.9, chi=0.01, beta=1.0, sigma_r=0.1)
 GRID = {"width": np.array([0.72, 0.75, 0.78]), "beta": np.array([1.0, 1e4])}  # beta = 1e4 blows up
 CHUNK_SIZE = 2  # 6 members: 3 chunks
