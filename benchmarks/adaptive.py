@@ -55,7 +55,7 @@ def cases():
 
 
 def fixed_run(physics, pulse, t_end, dt, ts):
-    numerics = jaxves.Numerics(n=N, dt=dt)
+    numerics = jaxves.Numerics(n=N, dt=dt, compile="optimised")  # one program for every dt, as the adaptive one
     t0 = time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

@@ -56,7 +56,7 @@ def simulate(shape, physics, pulse, t_end, n, dt, scheme, save_every=None, **num
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return jaxves.simulate(shape, physics, pulse, t_end,
-                               numerics=jaxves.Numerics(n=n, dt=dt, scheme=scheme, **numerics),
+                               numerics=jaxves.Numerics(n=n, dt=dt, scheme=scheme, compile="optimised", **numerics),
                                save_every=save_every, throw=False)
 
 

@@ -7,7 +7,7 @@ This process has no compilation cache.
 1. The lowered program (StableHLO) by part of the step: the operations (constants left out) that
    each part of the code contributes, from the source locations JAX records (the ring kernels, the
    membrane force and its Jacobian, the relabelling, the dense output, the per-step scalars, ...).
-2. XLA's compile of it, optimised (``compilation.options(False)``, what simulate uses) and with the
+2. XLA's compile of it, optimised (``compilation.options("optimised")``, what simulate uses) and with the
    quick options (``compilation.QUICK``, ``Numerics(compile="quick")``): wall and CPU seconds, and
    the phases from XLA's own trace events (``jax.profiler``, no Python tracer): the HLO passes,
    the emission of the kernels (one thread) and the code generation of the kernels (XLA's codegen
@@ -52,8 +52,11 @@ from jaxves import compilation, driver, fieldmodel, presets, solver  # noqa: E40
 HERE = os.path.dirname(os.path.abspath(__file__))
 REPEATS = 3
 #: XLA options tried on the stepping program (section 3): the compile against the step time
+#: option sets compiled as they are, not on top of the optimised options
+STANDALONE = (compilation.QUICK, compilation.UNOPTIMISED)
 OPTION_SETS = (("optimised (what simulate uses)", None),
                ("quick (Numerics(compile='quick'))", compilation.QUICK),
+               ("unoptimised (Numerics(compile='unoptimised'))", compilation.UNOPTIMISED),
                ("loop emitters, LLVM -O3", {"xla_cpu_use_fusion_emitters": False}),
                ("loop emitters, LLVM -O2", {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 2}),
                ("fusion emitters, LLVM -O2", {"xla_backend_optimization_level": 2}),
@@ -177,21 +180,21 @@ def measure(with_options: bool) -> dict:
     lowered = staged.lowered  # JAX's
     lowering = time.perf_counter() - start
     compiles = {label: compile_profile(lowered, options)
-                for label, options in (("optimised", compilation.options(False)), ("quick", compilation.QUICK))}
+                for label, options in (("optimised", compilation.options("optimised")), ("quick", compilation.QUICK))}
     return dict(parts=parts_of(lowered), trace_and_lower=lowering, compiles=compiles,
                 options=options_tried(staged, inputs) if with_options else None,
                 variants=variants_compiled() if with_options else None)
 
 
 def options_tried(staged, inputs, option_sets=OPTION_SETS, compiles=1) -> dict:
-    """Per ``option_sets`` entry (on top of the optimised options, QUICK alone): XLA's compile (wall s,
+    """Per ``option_sets`` entry (on top of the optimised options, those of STANDALONE alone): XLA's compile (wall s,
     the fastest of ``compiles``, the sets taking turns) and the step time (ms per step, the fastest of
     ROUNDS runs of the chunk, the sets taking turns)."""
-    wide = compilation.options(False) or {}
+    wide = compilation.options("optimised") or {}
     programs, compile_s = {}, {label: np.inf for label, _ in option_sets}
     for _ in range(compiles):
         for label, extra in option_sets:
-            options = extra if extra is compilation.QUICK else {**wide, **(extra or {})}
+            options = extra if any(extra is alone for alone in STANDALONE) else {**wide, **(extra or {})}
             jax.clear_caches()  # a set compiled before (section 2) is compiled again
             start = time.perf_counter()
             programs[label] = staged.compile(compiler_options=options)
@@ -215,7 +218,7 @@ def variants_compiled() -> dict:
         for label, program in lowered.items():
             jax.clear_caches()
             start = time.perf_counter()
-            compiled = program.compile(compiler_options=compilation.options(False))
+            compiled = program.compile(compiler_options=compilation.options("optimised"))
             out[label] = dict(compile=min(out[label]["compile"], time.perf_counter() - start),
                               fusions=compiled.as_text().count(" fusion("))
     return out

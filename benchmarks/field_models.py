@@ -53,7 +53,7 @@ def run(physics, f, numerics):
 
 
 def model_rows():
-    numerics = {m: jaxves.Numerics(n=16, dt=0.05, field_model=m) for m in ("averaged", "resolved")}
+    numerics = {m: jaxves.Numerics(n=16, dt=0.05, field_model=m, compile="optimised") for m in ("averaged", "resolved")}
     rows = []
     for case, f in itertools.product(CASES, FREQUENCIES):
         physics = jaxves.Physics(**case)
@@ -75,7 +75,7 @@ def period_rows():
     physics = jaxves.Physics(beta=2.0, sigma_r=0.1)
     rows = []
     for f in (1.0, 4.0):
-        base = jaxves.Numerics(n=16, dt=0.05, field_model="resolved")
+        base = jaxves.Numerics(n=16, dt=0.05, field_model="resolved", compile="optimised")
         ref, _ = run(physics, f, dataclasses.replace(base, steps_per_scale=128))
         for k in (8, 16, 32, 64):
             ar, cpu = run(physics, f, dataclasses.replace(base, steps_per_scale=k))
@@ -85,7 +85,7 @@ def period_rows():
 
 
 def main():
-    run(jaxves.Physics(), 1.0, jaxves.Numerics(n=16, dt=0.05, field_model="averaged"))  # compile once
+    run(jaxves.Physics(), 1.0, jaxves.Numerics(n=16, dt=0.05, field_model="averaged", compile="optimised"))  # compile once
     rows, periods = model_rows(), period_rows()
     stamp = datetime.datetime.now().isoformat(timespec="seconds")
     out = os.path.join(HERE, "results", "field_models")

@@ -15,7 +15,7 @@
    STEP_TOL; it is then timed against jaxves's step on the general and on the mirror path, and stage
    by stage.
 
-The JAX programs are compiled as jaxves compiles its step (jaxves.compilation.options(False): 512-bit
+The JAX programs are compiled as jaxves compiles its step (jaxves.compilation.options("optimised"): 512-bit
 vectors on a CPU with AVX-512). Single-threaded: OPENBLAS_NUM_THREADS=1, XLA's CPU kernels on one
 thread, the process pinned to one core (--no-pin: not pinned); glibc's malloc keeps freed memory
 (``MALLOC_KEPT``). Times are medians over interleaved rounds, process CPU time and wall time.
@@ -582,7 +582,7 @@ def stage_times(step, args, repeats):
 def compiled(fn, *args):
     """(fn compiled for args as jaxves compiles its step, {cpu, wall} seconds of lowering and compiling)."""
     c0, w0 = time.process_time(), time.perf_counter()
-    out = jax.jit(fn, compiler_options=compilation.options(False)).lower(*args).compile()
+    out = jax.jit(fn, compiler_options=compilation.options("optimised")).lower(*args).compile()
     return out, dict(cpu=time.process_time() - c0, wall=time.perf_counter() - w0)
 
 
@@ -752,7 +752,7 @@ def report_header(results, command, stamp):
             + (f"process pinned to core {PINNED} (os.sched_setaffinity; --no-pin: not)." if PINNED is not None
                else "process not pinned to one core (XLA's runtime may use a second thread).")
             + " Every JAX program is compiled as jaxves compiles its step: jax.jit with compiler_options = "
-            f"jaxves.compilation.options(False) = {compilation.options(False)} on this CPU. "
+            f"jaxves.compilation.options('optimised') = {compilation.options('optimised')} on this CPU. "
             + ("glibc's malloc keeps freed memory (mallopt: no heap trimming, no mmap below 32 MiB), so that numpy's "
                "large temporaries do not page-fault on every call (without it ~1600 minor faults and ~2 ms of "
                "system time per kernel evaluation at n = 64, varying with the heap's history)."
@@ -917,7 +917,7 @@ def main(argv=None):
     with open(args.out + ".json", "w") as f:
         json.dump(dict(date=stamp, command=command, machine=platform.node(), cores=os.cpu_count(), pinned_core=PINNED,
                        jax=jax.__version__, numpy=np.__version__, scipy=scipy.__version__,
-                       compiler_options=compilation.options(False),
+                       compiler_options=compilation.options("optimised"),
                        results={str(n): r for n, r in results.items()}), f, indent=1)
     print("\n".join(lines))
 

@@ -77,7 +77,7 @@ def vesicle_run(setup, pulse, t_end, n, dt, porated=True, ts=None):
     poration = jaxves.Poration(setup) if porated else None
     physics = jaxves.Physics(**setup.to_physics(0.9), poration=poration)
     ts = np.linspace(0.0, t_end, 29) if ts is None else ts
-    numerics = jaxves.Numerics(n=n, dt=dt)
+    numerics = jaxves.Numerics(n=n, dt=dt, compile="optimised")  # one program for both fields: warm CPU times
     args = (jaxves.initial_shape(0.9, n), physics, pulse, t_end, numerics, jaxves.SaveAt(ts=ts, frames=ts))
     jaxves.solve(*args)
     t0 = time.process_time()

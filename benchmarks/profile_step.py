@@ -49,9 +49,9 @@ STAGES = ("geometry", "kernels", "electric", "traction", "jacobian", "stokes sol
 
 def timed(fn, *args, repeats):
     """(compile CPU seconds, median run CPU seconds) of jit(fn)(*args), compiled with the options of
-    jaxves's optimised programs (``compilation.options(False)``: 512-bit vectors on AVX-512 CPUs)."""
+    jaxves's optimised programs (``compilation.options("optimised")``: 512-bit vectors on AVX-512 CPUs)."""
     c0 = time.process_time()
-    compiled = jax.jit(fn, compiler_options=compilation.options(False)).lower(*args).compile()
+    compiled = jax.jit(fn, compiler_options=compilation.options("optimised")).lower(*args).compile()
     compile_s = time.process_time() - c0
     jax.block_until_ready(compiled(*args))
     runs = []
@@ -145,7 +145,7 @@ def main(argv=None):
              f"Command: `{command.strip()}` on {platform.node()} ({os.cpu_count()} cores, {platform.processor() or platform.machine()}), "
              f"jax {jax.__version__}, CPU backend, {blas}. Times are CPU seconds (process time: robust to other load on the "
              "machine); run = median of repeated calls of the separately compiled stage; compile = "
-             f"lower + compile of that stage alone, with jaxves's optimised options ({compilation.options(False)}).", ""]
+             f"lower + compile of that stage alone, with jaxves's optimised options ({compilation.options('optimised')}).", ""]
     names = list(next(iter(results.values())))
     header = "| stage | " + " | ".join(f"n={n} run (ms) | n={n} compile (s)" for n in results) + " |"
     lines += [header, "|---" * (1 + 2 * len(results)) + "|"]

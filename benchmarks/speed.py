@@ -20,9 +20,9 @@ folder):
 4. sweep throughput: ``jaxves.sweep.run_sweep`` of 64 UP members (8 beta x 8 widths)
    at n = 24, dt = 0.05, t_end = 44 on 2 host devices; the second sweep (compiled)
    gives simulations per hour of wall time;
-5. measurement 1 in this tree with the stepping program compiled optimised and quickly
-   (``Numerics(compile="optimised")``, ``"quick"``: ``jaxves.compilation.QUICK``), measurement 2
-   quickly; measurement 4 in this tree with error-controlled steps (rtol = 1e-6).
+5. measurements 1 and 2 in this tree with each compile of the stepping program
+   (``Numerics(compile=...)`` for each of ``jaxves.compilation.COMPILES``); measurement 4 in this tree
+   with error-controlled steps (rtol = 1e-6).
 
     python benchmarks/speed.py --before e348a73      # -> benchmarks/results/speed.md / .json
 """
@@ -44,7 +44,8 @@ ROOT = os.path.dirname(HERE)
 COMPILE_LOG = re.compile(r"Finished (tracing|jaxpr to MLIR module conversion|XLA compilation) (?:of )?(?:jit\()?(\w+)\)?"
                          r"(?: for jit)? in ([0-9.e-]+) sec")
 #: measured in this tree only: fresh and step with the compile named after the dash, the adaptive sweep
-AFTER_KINDS = ("fresh-optimised", "fresh-quick", "step-quick", "sweep-adaptive")
+COMPILES = ("optimised", "quick", "unoptimised")  # jaxves.compilation.COMPILES (this file runs the earlier tree too)
+AFTER_KINDS = tuple(f"fresh-{c}" for c in COMPILES) + tuple(f"step-{c}" for c in COMPILES[1:]) + ("sweep-adaptive",)
 #: the stepping program's compile of each kind (``_compile``); 'default': the tree's default Numerics
 COMPILE_OF = {"fresh": "default", "step": "optimised"}
 #: the sweep of measurement 4: SWEEP_SIDE beta x SWEEP_SIDE widths (64 members: 4 chunks of 8 per device)
@@ -313,24 +314,24 @@ def report(results, before, command):
                     ["simulations per hour", f"{wa['sims_per_hour']:.0f}", f"{wq['sims_per_hour']:.0f}",
                      f"{wq['sims_per_hour'] / wa['sims_per_hour']:.2f}"]])
     lines += ["", f"Largest difference of the final aspect ratios, rtol = 1e-6 against dt = 0.05: {diff:.1e}."]
-    fo, fq = best(a["fresh-optimised"], "to_result"), best(a["fresh-quick"], "to_result")
-    sq = best(a["step-quick"], "ms_per_step")
-    lines += ["", "## 5. The stepping program's compile, this tree: optimised and quick (jaxves.compilation.QUICK)", "",
-              "Measurement 1 with Numerics(compile='optimised') and compile='quick' (the default 'auto' of section 1 "
-              f"took {fa['compile']}), measurement 2 with compile='quick' against section 2's optimised program "
-              "(the one-off programs are compiled quickly in every column).", ""]
-    rows = [["", "optimised", "quick", "quick / optimised"]]
+    fresh = {c: best(a[f"fresh-{c}"], "to_result") for c in COMPILES}
+    step = dict(optimised=sa, **{c: best(a[f"step-{c}"], "ms_per_step") for c in COMPILES[1:]})
+    lines += ["", "## 5. The stepping program's compiles, this tree", "",
+              "Measurement 1 with each Numerics(compile=...) (the default 'auto' of section 1 took "
+              f"{fa['compile']}), measurement 2 with each (optimised: section 2's); the one-off programs "
+              "are compiled as in section 1 in every column.", ""]
+    rows = [[""] + list(COMPILES)]
     for key, name in (("to_result", "1. Python start to result, wall s"), ("process_wall", "1. Python start to exit, wall s"),
                       ("simulate", "1. simulate (compile + run), wall s")):
-        rows.append([name, f"{fo[key]:.2f}", f"{fq[key]:.2f}", f"{fq[key] / fo[key]:.2f}"])
-    rows += [["1. advance: trace / lower / compile s",
-              *(" / ".join(f"{f['programs']['advance'][p]:.2f}" for p in ("trace", "lower", "compile"))
-                for f in (fo, fq)), ""],
-             ["2. CPU ms per step", f"{sa['ms_per_step']:.3f}", f"{sq['ms_per_step']:.3f}",
-              f"{sq['ms_per_step'] / sa['ms_per_step']:.2f}"],
-             ["2. first call CPU s (compile + run)", f"{sa['first_cpu']:.2f}", f"{sq['first_cpu']:.2f}",
-              f"{sq['first_cpu'] / sa['first_cpu']:.2f}"],
-             ["final aspect ratios, diff", "", "", f"{abs(fq['ar'] - fo['ar']):.1e} / {abs(sq['ar'] - sa['ar']):.1e}"]]
+        rows.append([name] + [f"{fresh[c][key]:.2f}" for c in COMPILES])
+    rows += [["1. advance: trace / lower / compile s"]
+             + [" / ".join(f"{fresh[c]['programs']['advance'][p]:.2f}" for p in ("trace", "lower", "compile"))
+                for c in COMPILES],
+             ["2. CPU ms per step"] + [f"{step[c]['ms_per_step']:.3f}" for c in COMPILES],
+             ["2. first call CPU s (compile + run)"] + [f"{step[c]['first_cpu']:.2f}" for c in COMPILES],
+             ["final aspect ratios, diff from optimised (1 / 2)"]
+             + [f"{abs(fresh[c]['ar'] - fresh['optimised']['ar']):.1e} / {abs(step[c]['ar'] - sa['ar']):.1e}"
+                for c in COMPILES]]
     lines += table(rows)
     return "\n".join(lines) + "\n"
 

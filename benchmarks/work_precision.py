@@ -72,7 +72,8 @@ STEPS_PER_CHUNK = 100
 def run_fixed(shape, physics, pulse, t_end, n, dt, scheme, rtol=0.0):
     """Per-step t, AR, TMP at the north pole, area, volume of a run (dict of numpy arrays), CPU and wall time
     (rtol > 0: error-controlled steps, rtol = atol, dt the largest step)."""
-    numerics = jaxves.Numerics(n=n, dt=dt, scheme=scheme, rtol=rtol, atol=rtol if rtol else jaxves.Numerics.atol)
+    numerics = jaxves.Numerics(n=n, dt=dt, scheme=scheme, rtol=rtol, atol=rtol if rtol else jaxves.Numerics.atol,
+                               compile="optimised")  # one program per (n, scheme) for every dt: warm CPU times
     c0, w0 = time.process_time(), time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # a failed run is reported in the table

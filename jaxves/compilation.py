@@ -6,18 +6,21 @@ thousands of times) but not for the programs that run once per run or shape (the
 stress-free shape's JAX Newton solve and its sampling for a traced nu, the t = 0 electrostatics, a
 resampling).
 
-``QUICK`` options compile with XLA's CPU loop emitters instead of its fusion emitters and
-LLVM at optimisation level 1: the programs that run once use them; the stepping program's XLA
-compile takes ~0.55x the time with them, at ~1.5x the time per step (benchmarks/results/
-optimise_choice.md; compile_profile.md, section 3: XLA's other options measured there save nothing or
-cost as much per step). A program that runs fewer steps than the break-even (``BREAK_EVEN_STEPS``)
-gets its result sooner with them; a program used again (sweeps, fits, reruns) pays off optimised.
-``Numerics.compile`` chooses: 'quick', 'optimised', or 'auto' (default), which the entry points that
-plan their steps resolve by the steps planned (``chosen``: ``jaxves.solve`` and ``jaxves.simulate``
-by the run's steps, sweeps by all members' steps); error-controlled steps and the fits of
-``jaxves.inference`` take 'optimised' for 'auto' (a program staged inside another, under jit, vmap or
-grad, takes the enclosing program's options). The gradients of
-``jaxves.design.value_and_grad`` take ``optimise=False`` for the quick compile.
+Three compiles (``COMPILES``): 'optimised' (XLA's fusion emitters, LLVM -O3), 'quick' (``QUICK``:
+its loop emitters, LLVM -O1) and 'unoptimised' (``UNOPTIMISED``: the loop emitters, LLVM -O0). On two
+cores the stepping program compiles in ~3.1 / 1.9 / 1.1 s and steps in 1x / ~1.6x / ~3.2x the
+optimised time (benchmarks/results/optimise_choice.md), so a run of few steps gets its result soonest
+unoptimised, a long one optimised. ``Numerics.compile`` chooses; 'auto' (default) is resolved by the
+entry points that plan their steps (``chosen``: ``jaxves.solve`` and ``jaxves.simulate`` by the run's
+steps, sweeps by all members' steps) to the compile of the shortest predicted compile plus steps
+(``predicted_seconds``: power laws in n fitted to the measured ``COSTS``); error-controlled steps and
+the fits of ``jaxves.inference`` take 'optimised' for 'auto' (their step count is not known before
+the run), and a program staged inside another (under jit, vmap or grad) takes the enclosing
+program's options. A program used again (a notebook's reruns of one setting, repeated processes
+with the persistent cache) pays its compile once: 'optimised' serves it best. The programs that run
+once per run or shape (the t = 0 electrostatics, a resampling, the stress-free shape's JAX solve for
+a traced nu) are compiled ``ONCE``: unoptimised (the start: 0.3 s instead of 0.5 s quick, its run
+1.8 ms instead of 1.3). ``jaxves.design.value_and_grad`` takes ``compile`` too.
 
 Optimised programs on a CPU with AVX-512 are compiled for its 512-bit vectors (``WIDE``; XLA
 prefers 256 bits by default): the ring kernels and the other elementwise work of a step run 8
@@ -38,7 +41,14 @@ import equinox as eqx
 import jax
 import numpy as np
 
+#: the compiles of a stepping program, fastest steps first (``Numerics.compile``, besides 'auto')
+COMPILES = ("optimised", "quick", "unoptimised")
+#: XLA's CPU options of the 'quick' compile: the loop emitters, LLVM -O1
 QUICK = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 1}
+#: of the 'unoptimised' compile: the loop emitters, LLVM -O0
+UNOPTIMISED = {"xla_cpu_use_fusion_emitters": False, "xla_backend_optimization_level": 0}
+#: the compile of the programs that run once per run or shape
+ONCE = "unoptimised"
 #: the options of an optimised program on a CPU with AVX-512
 WIDE = {"xla_cpu_prefer_vector_width": 512}
 #: environment variable that sets the vector bits (256: XLA's default preference, also on AVX-512)
@@ -62,68 +72,86 @@ def cpu_vector_bits(cpuinfo: str = "/proc/cpuinfo") -> int:
     return 512 if "avx512f" in flags else 256
 
 
-#: path -> {n: steps}: the run length above which the optimised stepping program gives a run's result
-#: sooner than the quick one, (optimised - quick compile) / (quick - optimised step time), measured on two
-#: cores for simulate's chunk of UP(t_m) on the mirror path ('mirror') and the general path ('none')
+#: path -> compile -> n -> (XLA compile s, ms per step) of the stepping program, measured on two cores for
+#: simulate's chunk of UP(t_m) on the mirror path ('mirror') and the general path ('none')
 #: (benchmarks/results/optimise_choice.md)
-BREAK_EVEN_STEPS = {"mirror": {16: 11347, 24: 5821, 32: 4241, 48: 2888, 64: 1476},
-                    "none": {16: 6843, 24: 2413, 32: 2630, 48: 1028, 64: 717}}
+COSTS = {
+    "mirror": {
+        "optimised": {16: (3.13, 0.228), 24: (3.28, 0.437), 32: (3.32, 0.684), 48: (4.82, 1.434), 64: (3.64, 2.068)},
+        "quick": {16: (1.82, 0.363), 24: (1.95, 0.669), 32: (1.95, 1.103), 48: (2.15, 2.326), 64: (3.08, 2.965)},
+        "unoptimised": {16: (0.93, 0.822), 24: (1.05, 1.391), 32: (1.06, 2.213), 48: (1.26, 3.606), 64: (1.24, 6.92)},
+    },
+    "none": {
+        "optimised": {16: (3.69, 0.406), 24: (3.03, 0.54), 32: (2.9, 1.176), 48: (3.68, 2.04), 64: (3.59, 2.824)},
+        "quick": {16: (2.03, 0.696), 24: (1.75, 0.943), 32: (1.81, 1.796), 48: (2.45, 2.856), 64: (2.23, 4.755)},
+        "unoptimised": {16: (1.26, 1.65), 24: (1.13, 1.861), 32: (0.95, 3.999), 48: (1.22, 5.476), 64: (1.19, 8.189)},
+    },
+}
 
 
-def break_even_steps(n: int, symmetry: str = "none") -> float:
-    """``BREAK_EVEN_STEPS`` of the path (symmetry 'mirror', else the general path) at n: interpolated
-    linearly in (log n, log steps), extended with the slope of the end intervals beyond the measured n."""
-    table = BREAK_EVEN_STEPS["mirror" if symmetry == "mirror" else "none"]
-    ns, steps = (np.log(np.asarray(v, dtype=np.float64)) for v in zip(*sorted(table.items())))
-    x = np.log(n)
-    k = int(np.clip(np.searchsorted(ns, x) - 1, 0, ns.size - 2))
-    slope = (steps[k + 1] - steps[k]) / (ns[k + 1] - ns[k])
-    return float(np.exp(steps[k] + slope * (x - ns[k])))
+def _power_law(table: dict, n: int) -> float:
+    """The least-squares line through ``table`` {n: value} in (log n, log value), at n: a power law in n
+    that smooths the timings' scatter (benchmarks/results/optimise_choice.md)."""
+    ns, values = (np.log(np.asarray(v, dtype=np.float64)) for v in zip(*sorted(table.items())))
+    slope, intercept = np.polyfit(ns, values, 1)
+    return float(np.exp(intercept + slope * np.log(n)))
+
+
+def predicted_seconds(compile: str, n: int, symmetry: str, steps: int) -> float:
+    """Predicted seconds of a stepping program's XLA compile plus ``steps`` steps: power laws in n fitted
+    to the ``COSTS`` of the path (symmetry 'mirror', else the general path)."""
+    table = COSTS["mirror" if symmetry == "mirror" else "none"][compile]
+    compile_s = _power_law({k: v[0] for k, v in table.items()}, n)
+    step_ms = _power_law({k: v[1] for k, v in table.items()}, n)
+    return compile_s + 1e-3 * step_ms * steps
 
 
 def chosen(numerics, steps: int | None):
-    """``numerics`` with ``compile = 'auto'`` resolved for a program that runs ``steps`` steps: 'quick'
-    below ``break_even_steps(numerics.n, numerics.symmetry)``, else 'optimised' (also for steps None: not
-    known before the run). Other settings are returned as they are."""
+    """``numerics`` with ``compile = 'auto'`` resolved for a program that runs ``steps`` steps: the compile
+    of the shortest ``predicted_seconds`` (steps None, not known before the run: 'optimised'). Other
+    settings are returned as they are."""
     if numerics.compile != "auto":
         return numerics
-    quick = steps is not None and steps < break_even_steps(numerics.n, numerics.symmetry)
-    return dataclasses.replace(numerics, compile="quick" if quick else "optimised")
+    best = "optimised" if steps is None else min(
+        COMPILES, key=lambda c: predicted_seconds(c, numerics.n, numerics.symmetry, steps))
+    return dataclasses.replace(numerics, compile=best)
 
 
-def is_quick(numerics) -> bool:
-    """True when ``numerics`` asks for the quick compile ('auto' unresolved: the optimised one)."""
-    return numerics.compile == "quick"
+def compile_of(numerics) -> str:
+    """The compile ``numerics`` asks for ('auto' unresolved: 'optimised')."""
+    return "optimised" if numerics.compile == "auto" else numerics.compile
 
 
-def options(quick: bool) -> dict | None:
-    """XLA compiler options: on the CPU ``QUICK`` for a quick compile, else ``WIDE`` where the CPU has
-    512-bit vectors; otherwise None (XLA's defaults)."""
+def options(compile: str = "optimised") -> dict | None:
+    """XLA compiler options of a compile (``COMPILES``): on the CPU ``QUICK`` or ``UNOPTIMISED``, or for
+    'optimised' ``WIDE`` where the CPU has 512-bit vectors; otherwise None (XLA's defaults)."""
+    if compile not in COMPILES:
+        raise ValueError(f"compile = {compile!r} is not one of {COMPILES}")
     if jax.default_backend() != "cpu":
         return None
-    if quick:
-        return QUICK
+    if compile != "optimised":
+        return dict(quick=QUICK, unoptimised=UNOPTIMISED)[compile]
     return WIDE if cpu_vector_bits() >= 512 else None
 
 
-def jit(fn=None, *, quick: bool = False, **jit_kwargs):
-    """``equinox.filter_jit`` of ``fn``; with ``quick``, compiled with ``QUICK`` on the CPU.
+def jit(fn=None, *, compile: str = "optimised", **jit_kwargs):
+    """``equinox.filter_jit`` of ``fn``, compiled with ``options(compile)``.
 
     The back end is read at the first call (importing jaxves initialises no back end).
     """
     if fn is None:
-        return functools.partial(jit, quick=quick, **jit_kwargs)
+        return functools.partial(jit, compile=compile, **jit_kwargs)
     return _by_backend(lambda compiler_options: eqx.filter_jit(fn, compiler_options=compiler_options, **jit_kwargs),
-                       fn, quick)
+                       fn, compile)
 
 
-def array_jit(fn, *, quick: bool = False):
-    """``jax.jit`` of ``fn`` (every argument traced, so new values reuse the program); with ``quick``,
-    compiled with ``QUICK`` on the CPU."""
-    return _by_backend(lambda compiler_options: jax.jit(fn, compiler_options=compiler_options), fn, quick)
+def array_jit(fn, *, compile: str = "optimised"):
+    """``jax.jit`` of ``fn`` (every argument traced, so new values reuse the program), compiled with
+    ``options(compile)``."""
+    return _by_backend(lambda compiler_options: jax.jit(fn, compiler_options=compiler_options), fn, compile)
 
 
-def _by_backend(make, fn, quick: bool):
+def _by_backend(make, fn, compile: str):
     """``make(compiler_options)`` per back end, built at the first call there (``call.lower`` lowers it)."""
     compiled = {}
 
@@ -136,7 +164,7 @@ def _by_backend(make, fn, quick: bool):
         staged = any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves((probe, args, kwargs)))
         key = None if staged else jax.default_backend()
         if key not in compiled:
-            compiled[key] = make(None if staged else options(quick))
+            compiled[key] = make(None if staged else options(compile))
         return compiled[key]
 
     @functools.wraps(fn)
@@ -175,13 +203,13 @@ def compile_ahead(program, *args, **kwargs) -> threading.Thread:
 
 
 def by_numerics(numerics_of):
-    """Decorator: the program compiled with ``QUICK`` where ``is_quick(numerics_of(*args, **kwargs))``,
-    else optimised: for the programs that run the steps (``Numerics.compile``)."""
+    """Decorator: the program compiled as ``compile_of(numerics_of(*args, **kwargs))`` says: for the
+    programs that run the steps (``Numerics.compile``)."""
     def wrap(fn):
-        optimised, quick = jit(fn), jit(fn, quick=True)
+        programs = {c: jit(fn, compile=c) for c in COMPILES}
 
         def program(args, kwargs):
-            return quick if is_quick(numerics_of(*args, **kwargs)) else optimised
+            return programs[compile_of(numerics_of(*args, **kwargs))]
 
         @functools.wraps(fn)
         def call(*args, **kwargs):

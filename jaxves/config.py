@@ -17,11 +17,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import format_interval, in_range, is_concrete
+from .compilation import COMPILES
 
 SCHEMES = ("sbdf1", "sbdf2")
 SYMMETRIES = ("auto", "mirror", "none")
 FIELD_MODELS = ("auto", "resolved", "averaged")
-COMPILES = ("auto", "optimised", "quick")
 NODES_PER_PANEL = (1, 2, 4)
 #: n (intervals of the generating curve) must be a multiple of this
 N_MULTIPLE = 4
@@ -52,7 +52,7 @@ RANGES = {
 }
 #: fields with a fixed set of values
 CHOICES = {"scheme": SCHEMES, "symmetry": SYMMETRIES, "nodes_per_panel": NODES_PER_PANEL, "field_model": FIELD_MODELS,
-           "compile": COMPILES}
+           "compile": ("auto",) + COMPILES}
 
 
 class Physics(eqx.Module):
@@ -164,12 +164,12 @@ class Numerics(eqx.Module):
         every pulse segment. rtol = 0 (default): the planned fixed steps above.
     max_steps: attempted steps (accepted and rejected) an error-controlled run may take.
     compile: how the stepping program is compiled: 'optimised' (XLA's full optimisation), 'quick'
-        (``jaxves.compilation.QUICK``: on the CPU ~0.55x the XLA compile time at ~1.5x the time per
-        step) or 'auto' (default): the entry points that plan their steps (``jaxves.solve``,
-        ``jaxves.simulate``, sweeps) take 'quick' for a program that runs fewer steps than the
-        measured break-even (``jaxves.compilation.break_even_steps``: ~5500 at n = 24, ~4100 at
-        n = 32), where it gives the result sooner, and 'optimised' otherwise (also for
-        error-controlled steps, whose count is not known before the run, and for fits).
+        (``jaxves.compilation.QUICK``: XLA's loop emitters, LLVM -O1; on the CPU ~0.55x the XLA compile
+        time at ~1.5x the time per step), 'unoptimised' (``UNOPTIMISED``: LLVM -O0, ~0.3x the compile
+        at ~3x the step) or 'auto' (default): the entry points that plan their steps
+        (``jaxves.solve``, ``jaxves.simulate``, sweeps) take the compile whose measured compile plus
+        steps is shortest for the steps planned (``jaxves.compilation.chosen``; docs/speed.md), and
+        'optimised' where the count is not known before the run (error-controlled steps) and for fits.
     """
 
     n: int = eqx.field(static=True, default=32)

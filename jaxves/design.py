@@ -366,17 +366,18 @@ MODES = ("forward", "reverse")
 
 
 def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = False, jit: bool = True,
-                   optimise: bool = True):
+                   compile: str = "optimised"):
     """(value[, aux]) and gradient of a scalar ``fun(params, *args)`` w.r.t. params.
 
     Returns g with g(params, *args) -> (value, grad) or ((value, aux), grad),
     like jax.value_and_grad. mode "forward" uses jacfwd (p tangents, no tape),
     "reverse" jax.value_and_grad (one backward pass; memory bounded by the
-    Experiment's checkpointing). ``optimise=False``: the program compiled quickly (``jaxves.compilation``,
-    like ``Numerics(compile="quick")``): for short runs whose compile dominates.
+    Experiment's checkpointing). ``compile``: how the program is compiled (``jaxves.compilation.COMPILES``,
+    as ``Numerics.compile`` without 'auto'): 'quick' for short runs whose compile dominates.
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
+    compilation.options(compile)  # checks it (one of compilation.COMPILES)
     if mode == "reverse":
         g = jax.value_and_grad(fun, has_aux=has_aux)
     else:
@@ -391,7 +392,7 @@ def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = Fals
             grad, out = jac(params, *args)
             return out, grad
 
-    return compilation.array_jit(g, quick=not optimise) if jit else g
+    return compilation.array_jit(g, compile=compile) if jit else g
 
 
 # ----------------------------------------------------------------------------

@@ -63,7 +63,7 @@ def _chunks(step_ends: np.ndarray, times: np.ndarray, steps_per_chunk: int, fram
     return out
 
 
-@compilation.jit(quick=True)
+@compilation.jit(compile=compilation.ONCE)
 def _start(stepper, shape, level):
     """Initial state, history, node fields and scalars, and the reduced volume (one program)."""
     state, hist, fields = start_fields(stepper, shape, level)

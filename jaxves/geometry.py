@@ -284,7 +284,7 @@ def with_resolution(shape: Shape, n: int) -> Shape:
     return _resampled_to(shape, n)
 
 
-@compilation.jit(quick=True)
+@compilation.jit(compile=compilation.ONCE)
 def _resampled_to(shape: Shape, n: int) -> Shape:
     # one compiled program (eager calls would compile every operation on its own: ~1.7 s per fresh process)
     return resample(evaluate_shape(shape, jnp.asarray(spectral.nodes(n))))

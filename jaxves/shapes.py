@@ -429,7 +429,7 @@ def _solver(m: int, q: int, branch: str, tol: float, continued: bool = True):
             lead_coefficient=y_ng[0],
         )
 
-    return compilation.jit(solve, quick=True)
+    return compilation.jit(solve, compile=compilation.ONCE)
 
 
 @functools.lru_cache(maxsize=None)
@@ -461,7 +461,7 @@ def _sampling(m: int, q: int, n: int):
 @functools.lru_cache(maxsize=None)
 def _sampler(m: int, q: int, n: int):
     """``_sampling`` jitted, for traced coefficients (cached)."""
-    return compilation.jit(_sampling(m, q, n), quick=True)
+    return compilation.jit(_sampling(m, q, n), compile=compilation.ONCE)
 
 
 # --------------------------------------------------------------------------

@@ -339,7 +339,7 @@ def _batched_fn(numerics: Numerics, unit: bool, t_end: float, batching: str, dev
     spec = PartitionSpec("batch")
     if len(devices) > 1:
         local = jax.shard_map(local, mesh=mesh, in_specs=(spec,), out_specs=spec, check_vma=False)
-    fn = jax.jit(local, compiler_options=compilation.options(compilation.is_quick(numerics)))
+    fn = jax.jit(local, compiler_options=compilation.options(compilation.compile_of(numerics)))
     entry = (fn, NamedSharding(mesh, spec))
     _COMPILED[key] = entry
     return entry

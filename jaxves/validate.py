@@ -71,7 +71,7 @@ def run_case(preset, n, dt, scheme="sbdf2", t_end=None, save_every=0.05):
     """Simulate a preset; returns (Result, cpu seconds, wall seconds)."""
     t_end = preset.t_end if t_end is None else min(float(t_end), preset.t_end)
     shape = initial_shape(preset, n)
-    numerics = Numerics(n=n, dt=dt, scheme=scheme)
+    numerics = Numerics(n=n, dt=dt, scheme=scheme, compile="optimised")  # one program for every case (warm_up)
     c0, w0 = time.process_time(), time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

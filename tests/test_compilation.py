@@ -12,76 +12,87 @@ def start16():
 
 
 def test_quick_programs_reproduce_the_optimised_run(start16):
-    """Numerics(compile="quick") compiles the stepping program with compilation.QUICK (XLA's loop emitters,
-    LLVM -O1): through a reversal and switch-off, solve gives the optimised run's aspect
-    ratios and shapes to round-off (different instruction orders; ~1e-14 measured, amplified over 80 steps).
-    simulate's chunks run the same programs (solver.advance)."""
+    """Numerics(compile="quick") and "unoptimised" compile the stepping program with compilation.QUICK
+    and UNOPTIMISED (XLA's loop emitters, LLVM -O1 and -O0): through a reversal and switch-off, solve gives
+    the optimised run's aspect ratios and shapes to round-off (different instruction orders; ~1e-14
+    measured, amplified over 80 steps). simulate's chunks run the same programs (solver.advance)."""
     phys = jaxves.Physics(nu=0.9, chi=0.01, beta=2.0, sigma_r=0.1)
     pulse = pulses.bipolar(3.0, 3.0)
     saveat = jaxves.SaveAt(ts=np.linspace(0.0, 8.0, 9))
     runs = {how: jaxves.solve(start16, phys, pulse, 8.0, jaxves.Numerics(n=16, dt=0.1, compile=how), saveat)
-            for how in ("optimised", "quick")}
-    np.testing.assert_allclose(runs["quick"].ys["aspect_ratio"], runs["optimised"].ys["aspect_ratio"], rtol=0,
-                               atol=1e-11)
-    np.testing.assert_allclose(runs["quick"].state.r, runs["optimised"].state.r, rtol=0, atol=1e-11)
+            for how in compilation.COMPILES}
+    assert abs(float(runs["optimised"].ys["aspect_ratio"][4]) - 1.0) > 0.05  # deformed: the comparison means something
+    for how in ("quick", "unoptimised"):
+        np.testing.assert_allclose(runs[how].ys["aspect_ratio"], runs["optimised"].ys["aspect_ratio"], rtol=0,
+                                   atol=1e-11)
+        np.testing.assert_allclose(runs[how].state.r, runs["optimised"].state.r, rtol=0, atol=1e-11)
 
 
-def test_quick_options_only_on_the_cpu_and_compile_checked():
+def test_compile_options_only_on_the_cpu_and_compile_checked():
     wide = compilation.WIDE if compilation.cpu_vector_bits() >= 512 else None
-    assert compilation.options(False) in (wide, None)  # None on an accelerator (XLA's defaults)
-    assert compilation.options(True) in (compilation.QUICK, None)
-    with pytest.raises(ValueError, match="compile = 'fast' is not one of 'auto', 'optimised', 'quick'"):
+    assert compilation.options("optimised") in (wide, None)  # None on an accelerator (XLA's defaults)
+    assert compilation.options("quick") in (compilation.QUICK, None)
+    assert compilation.options("unoptimised") in (compilation.UNOPTIMISED, None)
+    with pytest.raises(ValueError, match="compile = 'fast' is not one of 'auto', 'optimised', 'quick', 'unoptimised'"):
         jaxves.Numerics(compile="fast")
+    with pytest.raises(ValueError, match="compile = 'auto' is not one of"):
+        compilation.options("auto")
 
 
-def test_auto_compile_takes_the_quick_program_below_the_measured_break_even():
-    """compile='auto' resolves by the steps a program runs: 'quick' below compilation.break_even_steps(n),
-    'optimised' at and above it and where the steps are not known (error-controlled runs); an explicit
-    choice stays. The break-even interpolates the measured table between its n (log-log) and follows
-    its end slopes beyond; the tables (mirror and general path) are those benchmarks/optimise_choice.py
-    measured (its results file, rounded to whole steps)."""
+def test_auto_compile_takes_the_compile_of_the_shortest_predicted_time():
+    """compile='auto' resolves by the steps a program runs: the compile whose predicted XLA compile plus
+    steps is shortest (power laws in n fitted to compilation.COSTS): the unoptimised one for the
+    shortest runs, the quick one between the measured break-evens, the optimised one for long runs and
+    where the steps are not known (error-controlled runs); an explicit choice stays. COSTS is the table
+    benchmarks/optimise_choice.py measured (its results file, as rounded there), and the fits follow
+    every measured time to within 1.5x (the VM's speed varies by up to 1.5x within an hour, docs/speed.md;
+    the fits' largest deviation in the committed table is 1.3x)."""
     import json
     import pathlib
 
     results = pathlib.Path(__file__).parents[1] / "benchmarks" / "results" / "optimise_choice.json"
-    measured = {"mirror": {}, "none": {}}
-    for key, r in json.loads(results.read_text())["results"].items():
+    measured = json.loads(results.read_text())["results"]
+    costs = {"mirror": {}, "none": {}}
+    for key, r in measured.items():
         n, path = key.split("-")
-        measured[path][int(n)] = round(r["break_even_steps"])
-    assert compilation.BREAK_EVEN_STEPS == measured
-    for path, table in measured.items():
-        ns = sorted(table)
-        for n in ns:
-            assert compilation.break_even_steps(n, path) == pytest.approx(table[n], rel=1e-12)
-        for low, high in zip(ns, ns[1:]):  # between two measured n: between their values
-            middle = compilation.break_even_steps(round((low * high) ** 0.5), path)
-            assert min(table[low], table[high]) <= middle <= max(table[low], table[high])
-        assert compilation.break_even_steps(8, path) > table[ns[0]]  # fewer kernels: cheaper steps, same compile
-        assert 0 < compilation.break_even_steps(256, path) < table[ns[-1]]
-    assert compilation.break_even_steps(32, "auto") == compilation.break_even_steps(32, "none")  # as make_step reads it
-    limit = compilation.break_even_steps(24, "mirror")
+        for how in compilation.COMPILES:
+            costs[path].setdefault(how, {})[int(n)] = (round(r["compile_s"][how], 2), round(r["step_ms"][how], 3))
+    assert compilation.COSTS == costs
+    for path, by_compile in costs.items():
+        for how, table in by_compile.items():
+            for n, (compile_s, step_ms) in table.items():
+                for steps, seconds in ((0, compile_s), (10 ** 5, 1e2 * step_ms)):  # the compile; the steps
+                    predicted = compilation.predicted_seconds(how, n, path, steps)
+                    if steps:
+                        predicted -= compilation.predicted_seconds(how, n, path, 0)
+                    assert 1 / 1.5 < predicted / seconds < 1.5, (path, how, n, steps)
+    assert compilation.predicted_seconds("quick", 32, "auto", 500) == compilation.predicted_seconds("quick", 32, "none",
+                                                                                                    500)
+    even = measured["24-mirror"]["break_even_steps"]
     auto = jaxves.Numerics(n=24, symmetry="mirror")
     assert auto.compile == "auto"
-    assert compilation.chosen(auto, int(limit) - 1).compile == "quick"
-    assert compilation.chosen(auto, int(limit) + 1).compile == "optimised"
+    assert compilation.chosen(auto, 10).compile == "unoptimised"
+    assert compilation.chosen(auto, round((even["quick"] * even["optimised"]) ** 0.5)).compile == "quick"
+    assert compilation.chosen(auto, 10 ** 7).compile == "optimised"
     assert compilation.chosen(auto, None).compile == "optimised"
-    for how in ("optimised", "quick"):
+    for how in compilation.COMPILES:
         assert compilation.chosen(jaxves.Numerics(n=24, compile=how), 10).compile == how
         assert compilation.chosen(jaxves.Numerics(n=24, compile=how), 10 ** 7).compile == how
 
 
 def test_entry_points_resolve_auto_by_their_planned_steps(start16):
-    """simulate records the compile it took: 'quick' for a short run at the default 'auto', 'optimised'
-    where asked, and 'optimised' for error-controlled steps; a sweep resolves it by all members' steps."""
+    """simulate records the compile it took: 'unoptimised' for a short run at the default 'auto', the one
+    asked for otherwise, 'optimised' for error-controlled steps; a sweep resolves it by all members'
+    steps."""
     from jaxves import sweep
 
     phys, pulse = jaxves.Physics(nu=0.9, beta=2.0, sigma_r=0.1), pulses.unipolar(1.0)
-    for numerics, expected in ((jaxves.Numerics(n=16, dt=0.1), "quick"),
-                               (jaxves.Numerics(n=16, dt=0.1, compile="optimised"), "optimised"),
+    for numerics, expected in ((jaxves.Numerics(n=16, dt=0.1), "unoptimised"),
+                               (jaxves.Numerics(n=16, dt=0.1, compile="quick"), "quick"),
                                (jaxves.Numerics(n=16, dt=0.5, rtol=1e-5, atol=1e-5), "optimised")):
         assert jaxves.simulate(start16, phys, pulse, 1.0, numerics).metadata["compile"] == expected
     grid = dict(beta=np.array([1.0, 2.0]))
-    for t_end, expected in ((1.0, "quick"), (1e3, "optimised")):  # 2 x 20 steps; 2 x ~20000 steps (not run)
+    for t_end, expected in ((1.0, "unoptimised"), (1e3, "optimised")):  # 2 x 20 steps; 2 x ~20000 steps (not run)
         plan = sweep._plan_members(phys, lambda: pulse, grid, True, t_end, jaxves.Numerics(n=16, dt=0.05),
                                    start16, "prolate", None)
         assert plan.numerics.compile == expected
@@ -199,7 +210,7 @@ def test_a_fresh_run_compiles_only_the_start_and_the_stepping_program():
         preset = presets.get("up-tm")
         shape = jaxves.initial_shape(0.9, 16)
         result = jaxves.simulate(shape, preset.make_physics(), preset.pulse, 0.5,
-                                 jaxves.Numerics(n=16, dt=0.05))  # 10 steps: 'auto' takes the quick compile
+                                 jaxves.Numerics(n=16, dt=0.05))  # 10 steps: 'auto' takes the unoptimised compile
         print(result.status, sorted(names))
     """
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)

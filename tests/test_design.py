@@ -21,7 +21,7 @@ from notebook_checks import ROOT
 NOTEBOOK = ROOT / "notebooks" / "pulse_design.py"
 
 T_END = 4.0
-QUICK = True  # the derivatives' programs compiled quickly (jaxves.compilation): these tests are compile-bound
+COMPILE = "quick"  # the derivatives' programs (jaxves.compilation): these tests are compile-bound
 PARAMS = {"t1": 1.3, "level": 0.8, "beta": 2.0, "chi": 0.01}
 SETUP = units.seed_typical(sigma_e=1e-4)
 NAMES = ("final_aspect_ratio", "peak_tmp", "tmp_integral", "field_energy", "mode_distance", "peak_volts",
@@ -77,7 +77,7 @@ def fd_jacobian(objectives):
     """Fourth-order central differences, h = 1e-3 relative: truncation ~h^4 ~ 1e-12; round-off: the
     objectives carry ~1e-13 of solver noise, which a second-order difference with h = 1e-4 amplified
     to ~1e-5 relative in the small d(TMP)/d(chi) (measured), above the 1e-5 tolerance."""
-    f = jax.jit(objectives, compiler_options=compilation.options(QUICK))
+    f = jax.jit(objectives, compiler_options=compilation.options(COMPILE))
     jac, spread = {}, {}
     for k, v in PARAMS.items():
         h = 1e-3 * abs(v)
@@ -92,7 +92,7 @@ def fd_jacobian(objectives):
 @pytest.fixture(scope="module")
 def forward_jacobian(objectives, fd_jacobian):
     # design.value_and_grad works for vector outputs too (jacfwd: dict of (outputs,) arrays)
-    values, jac = design.value_and_grad(objectives, mode="forward", optimise=not QUICK)(_p())
+    values, jac = design.value_and_grad(objectives, mode="forward", compile=COMPILE)(_p())
     np.testing.assert_allclose(values, fd_jacobian[0], rtol=1e-12)
     return jac
 
@@ -143,7 +143,7 @@ def test_reverse_mode_with_checkpointing_matches(exp, target_modes, forward_jaco
                 + weights[4] * design.mode_distance(out, target_modes))
 
     assert exp.checkpoint_every > 1
-    (value, grad) = design.value_and_grad(scalar, mode="reverse", optimise=not QUICK)(_p())
+    (value, grad) = design.value_and_grad(scalar, mode="reverse", compile=COMPILE)(_p())
     for k in PARAMS:
         fwd = float(jnp.dot(weights, forward_jacobian[k]))
         fdk = float(np.dot(np.asarray(weights), fd[k]))
@@ -161,6 +161,8 @@ def test_experiment_validation(exp):
         exp.run(jaxves.Physics(), pulses.unipolar(1.0))
     with pytest.raises(ValueError, match="t_end"):
         design.experiment(jaxves.Physics(), pulses.unipolar(1.0), -1.0, shape=exp.shape)
+    with pytest.raises(ValueError, match="compile = 'auto' is not one of \\('optimised', 'quick', 'unoptimised'\\)"):
+        design.value_and_grad(lambda p: p, compile="auto")
     wide = design.experiment(jaxves.Physics(), pulses.unipolar(1.0), 4.0,
                              jaxves.Numerics(n=16, dt=0.1, switch_window=0.38),
                              shape=exp.shape, cover=[pulses.unipolar(3.0)])

@@ -138,7 +138,7 @@ def test_model_jacobian_matches_central_differences():
         return inference.model_values(setting, x, TIMES, n_steps=n_steps)[0]
 
     s0 = jnp.array([x0[n] if n in inference.LINEAR else math.log(x0[n]) for n in names])
-    quick = compilation.options(compilation.is_quick(NUMERICS))
+    quick = compilation.options(NUMERICS.compile)
     jac = np.asarray(jax.jit(jax.jacfwd(model), compiler_options=quick)(s0))
     f = jax.jit(model, compiler_options=quick)
     h = 1e-5
