@@ -8,8 +8,8 @@ resampling).
 
 Three compiles (``COMPILES``): 'optimised' (XLA's fusion emitters, LLVM -O3), 'quick' (``QUICK``:
 its loop emitters, LLVM -O1) and 'unoptimised' (``UNOPTIMISED``: the loop emitters, LLVM -O0). On two
-cores the stepping program compiles in ~3.1 / 1.9 / 1.1 s and steps in 1x / ~1.6x / ~3.2x the
-optimised time (benchmarks/results/optimise_choice.md), so a run of few steps gets its result soonest
+cores the stepping program compiles in ~3.1-3.7 / 1.8-2.2 / 0.9-1.3 s and steps in 1x / 1.4-1.8x /
+2.5-4.1x the optimised time (benchmarks/results/optimise_choice.md), so a run of few steps gets its result soonest
 unoptimised, a long one optimised. ``Numerics.compile`` chooses; 'auto' (default) is resolved by the
 entry points that plan their steps (``chosen``: ``jaxves.solve`` and ``jaxves.simulate`` by the run's
 steps, sweeps by all members' steps) to the compile of the shortest predicted compile plus steps
@@ -19,8 +19,8 @@ the run), and a program staged inside another (under jit, vmap or grad) takes th
 program's options. A program used again (a notebook's reruns of one setting, repeated processes
 with the persistent cache) pays its compile once: 'optimised' serves it best. The programs that run
 once per run or shape (the t = 0 electrostatics, a resampling, the stress-free shape's JAX solve for
-a traced nu) are compiled ``ONCE``: unoptimised (the start: 0.3 s instead of 0.5 s quick, its run
-1.8 ms instead of 1.3). ``jaxves.design.value_and_grad`` takes ``compile`` too.
+a traced nu) are compiled ``ONCE``: unoptimised (the start's XLA compile in a fresh process: 0.29 s
+against 0.83 s quick, benchmarks/results/speed.md, section 1; it runs for milliseconds either way). ``jaxves.design.value_and_grad`` takes ``compile`` too.
 
 Optimised programs on a CPU with AVX-512 are compiled for its 512-bit vectors (``WIDE``; XLA
 prefers 256 bits by default): the ring kernels and the other elementwise work of a step run 8
