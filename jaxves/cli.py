@@ -534,10 +534,22 @@ def _read_trace(path: str, t_c, dimensional):
     return np.atleast_1d(times), np.atleast_1d(values)
 
 
+#: [numerics] keys of earlier versions (the configurations stored in their data files): key -> (the
+#: field it became, its value for each old value); ``optimise = true`` compiled the optimised program
+LEGACY_NUMERICS = {"optimise": ("compile", {True: "optimised", False: "quick"})}
+
+
 def _read_numerics(sec: dict) -> Numerics:
-    """The Numerics of a [numerics] section (any Numerics field; the rest default)."""
+    """The Numerics of a [numerics] section (any Numerics field, or a key of ``LEGACY_NUMERICS``; the rest
+    default)."""
     values = {}
     for key, value in sec.items():
+        if key in LEGACY_NUMERICS:
+            field, meaning = LEGACY_NUMERICS[key]
+            if not isinstance(value, bool) or field in sec:
+                raise ConfigError(f"[numerics] {key} = {value!r} (a key of earlier versions, now {field}) must be "
+                                  f"true or false, and not given with {field}")
+            key, value = field, meaning[value]
         if key not in NUMERICS_FIELDS:
             raise ConfigError(f"[numerics] unknown key {key!r} (valid keys: {', '.join(NUMERICS_FIELDS)})")
         values[key] = _check_field(f"[numerics] {key}", key, value)

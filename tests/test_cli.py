@@ -215,6 +215,8 @@ DIM = ("[run]\nt_end = 1\n[dimensional]\nnu = 0.9\na = 1e-5\nmu_e = 1e-3\nsigma_
 
 BAD_CONFIGS = [
     ("[physics]\nchii = 0.01\n", "config error: [physics] unknown key 'chii'"),
+    ("[run]\nt_end = 1\n[numerics]\noptimise = 1\n", "config error: [numerics] optimise = 1 (a key of earlier "
+     "versions, now compile) must be true or false"),
     ("[physics]\nchi = 'stiff'\n", "config error: [physics] chi = 'stiff' must be a number"),
     ("[physics]\nchi = true\n", "config error: [physics] chi = true must be a number"),
     ("[physics]\nchi = -1\n", "config error: [physics] chi = -1 is outside the valid range (0, inf)"),
@@ -677,3 +679,12 @@ def test_resume_after_an_interrupt_is_bitwise_identical(toml_run, tmp_path, monk
     assert not (folder / ("tiny" + cli.CHECKPOINT_SUFFIX)).exists()
     assert cli.main(["run", "--resume", str(folder)]) == 2
     assert "found none" in capsys.readouterr().err
+
+
+def test_numerics_key_of_earlier_versions_reads_as_its_compile():
+    """A configuration stored by an earlier version (``optimise = true`` in [numerics], e.g. in a run's data
+    file that ``jaxves run FILE.nc`` reruns) reads as the compile it meant: true -> 'optimised' (the program
+    it ran, so the rerun is the same program), false -> 'quick'."""
+    for old, new in ((True, "optimised"), (False, "quick")):
+        spec = cli.spec_from_config({"run": {"t_end": 1.0}, "numerics": {"n": 16, "optimise": old}})
+        assert spec.numerics.compile == new and spec.numerics.n == 16
