@@ -1286,8 +1286,8 @@ _FIELD_HELP = {
     "rtol": "error-controlled steps where > 0: relative local error per step (dt is then the largest step)",
     "atol": "absolute local error per step of the error-controlled steps",
     "max_steps": "attempted steps an error-controlled run may take",
-    "compile": "how the stepping program is compiled (quick: shorter compile, slower steps; auto: quick for "
-               "runs shorter than the measured break-even)",
+    "compile": "how the stepping program is compiled (quick, unoptimised: shorter compiles, slower steps; auto: "
+               "the shortest measured compile plus steps for the planned steps)",
 }
 _DIMENSIONAL_HELP = {
     "nu": "reduced volume", "a": "equivalent radius (3 V / 4 pi)^(1/3)", "mu_e": "outer viscosity",
