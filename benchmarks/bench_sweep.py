@@ -79,14 +79,15 @@ def main(argv=None):
     p.add_argument("--child", action="store_true", help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     # as run_sweep: the mirror-symmetric path for the (symmetric) stress-free start
+    # (compiled optimised, as run_sweep compiles a sweep of many members: one program for every batch)
     numerics = integrate.resolve_symmetry(jaxves.shapes.stress_free_shape(0.9, "prolate", n=args.n),
-                                          jaxves.Numerics(n=args.n, dt=args.dt))
+                                          jaxves.Numerics(n=args.n, dt=args.dt, compile="optimised"))
     biggest = max(args.batches)
     data = members(biggest, args.t_end, args.dt, args.n)
     steps = data[3].shape[1]
 
     if args.child:  # sharded run in a subprocess with forced host devices
-        fn, sharding = sweep._batched_fn(numerics, True, "map", tuple(jax.devices()))
+        fn, sharding = sweep._batched_fn(numerics, True, args.t_end, "map", tuple(jax.devices()))
         x = sweep._to_devices(data, sharding, len(jax.devices()))
         compile_s = timed(fn, x)
         run_s = timed(fn, x)
@@ -94,7 +95,7 @@ def main(argv=None):
         return 0
 
     rows = []
-    fn1, _ = sweep._batched_fn(numerics, True, "map", tuple(jax.devices()[:1]))
+    fn1, _ = sweep._batched_fn(numerics, True, args.t_end, "map", tuple(jax.devices()[:1]))
     first = take(data, [0])
     serial_compile = timed(fn1, first)
     serial_times = []
@@ -103,7 +104,7 @@ def main(argv=None):
     serial_times = np.asarray(serial_times)
     print(f"serial: compile {serial_compile:.1f} s, {serial_times.mean():.2f} s per member", flush=True)
     for mode in args.modes:
-        fn, _ = sweep._batched_fn(numerics, True, mode, tuple(jax.devices()[:1]))
+        fn, _ = sweep._batched_fn(numerics, True, args.t_end, mode, tuple(jax.devices()[:1]))
         for b in args.batches:
             x = take(data, range(b))
             compile_s = timed(fn, x)
@@ -178,8 +179,8 @@ def write(args, rows, serial_compile, serial_times, steps, sharded):
     lines += ["", f"Reading: the best single-device rate is {best['sims_per_hour']:.0f} simulations per hour "
                   f"({best['mode']}, batch {best['batch']}), {best['sims_per_hour'] / serial_rate:.2f}x the serial "
                   "loop: on one CPU core a batch cannot beat one member at a time, because a step of one member "
-                  "(dense solves of size 3(n+1), n = 16) already keeps the core busy and the per-call overhead is "
-                  "small against a 0.4 s simulation. vmap costs "
+                  f"(its kernels and dense solves at n = {args.n}) already keeps the core busy and the per-call "
+                  f"overhead is small against a {serial_times.mean():.2f} s simulation. vmap costs "
                   + ", ".join(f"{v:.2f}x (B={b})" for b, v in ratio.items())
                   + " the time per member of lax.map, so `run_sweep(batching='auto')` uses lax.map on CPU (vmap "
                   "on accelerators, where batching is what fills the device); the chunk size on CPU then only "
