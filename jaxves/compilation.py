@@ -89,21 +89,21 @@ COSTS = {
 }
 
 
-def _power_law(table: dict, n: int) -> float:
-    """The least-squares line through ``table`` {n: value} in (log n, log value), at n: a power law in n
-    that smooths the timings' scatter (benchmarks/results/optimise_choice.md)."""
-    ns, values = (np.log(np.asarray(v, dtype=np.float64)) for v in zip(*sorted(table.items())))
-    slope, intercept = np.polyfit(ns, values, 1)
-    return float(np.exp(intercept + slope * np.log(n)))
+@functools.lru_cache(maxsize=None)
+def _power_laws(path: str, compile: str) -> np.ndarray:
+    """(2, 2): the least-squares lines (slope, intercept) in (log n, log value) through the compile seconds
+    and the ms per step of ``COSTS[path][compile]``: power laws in n that smooth the timings' scatter."""
+    table = COSTS[path][compile]
+    ns = np.log(np.asarray(list(table), dtype=np.float64))
+    return np.stack([np.polyfit(ns, np.log([v[part] for v in table.values()]), 1) for part in (0, 1)])
 
 
 def predicted_seconds(compile: str, n: int, symmetry: str, steps: int) -> float:
-    """Predicted seconds of a stepping program's XLA compile plus ``steps`` steps: power laws in n fitted
-    to the ``COSTS`` of the path (symmetry 'mirror', else the general path)."""
-    table = COSTS["mirror" if symmetry == "mirror" else "none"][compile]
-    compile_s = _power_law({k: v[0] for k, v in table.items()}, n)
-    step_ms = _power_law({k: v[1] for k, v in table.items()}, n)
-    return compile_s + 1e-3 * step_ms * steps
+    """Predicted seconds of a stepping program's XLA compile plus ``steps`` steps: the power laws in n of
+    the path's ``COSTS`` (symmetry 'mirror', else the general path)."""
+    laws = _power_laws("mirror" if symmetry == "mirror" else "none", compile)
+    compile_s, step_ms = np.exp(laws[:, 0] * np.log(n) + laws[:, 1])
+    return float(compile_s + 1e-3 * step_ms * steps)
 
 
 def chosen(numerics, steps: int | None):
@@ -112,21 +112,26 @@ def chosen(numerics, steps: int | None):
     settings are returned as they are."""
     if numerics.compile != "auto":
         return numerics
-    best = "optimised" if steps is None else min(
+    best = compile_of(numerics) if steps is None else min(
         COMPILES, key=lambda c: predicted_seconds(c, numerics.n, numerics.symmetry, steps))
     return dataclasses.replace(numerics, compile=best)
 
 
 def compile_of(numerics) -> str:
-    """The compile ``numerics`` asks for ('auto' unresolved: 'optimised')."""
+    """The compile ``numerics`` asks for ('auto' unresolved, the steps not known: 'optimised')."""
     return "optimised" if numerics.compile == "auto" else numerics.compile
+
+
+def _checked(compile: str) -> str:
+    if compile not in COMPILES:
+        raise ValueError(f"compile = {compile!r} is not one of {COMPILES}")
+    return compile
 
 
 def options(compile: str = "optimised") -> dict | None:
     """XLA compiler options of a compile (``COMPILES``): on the CPU ``QUICK`` or ``UNOPTIMISED``, or for
     'optimised' ``WIDE`` where the CPU has 512-bit vectors; otherwise None (XLA's defaults)."""
-    if compile not in COMPILES:
-        raise ValueError(f"compile = {compile!r} is not one of {COMPILES}")
+    _checked(compile)
     if jax.default_backend() != "cpu":
         return None
     if compile != "optimised":
@@ -152,7 +157,9 @@ def array_jit(fn, *, compile: str = "optimised"):
 
 
 def _by_backend(make, fn, compile: str):
-    """``make(compiler_options)`` per back end, built at the first call there (``call.lower`` lowers it)."""
+    """``make(compiler_options)`` per back end, built at the first call there (``call.lower`` lowers it);
+    ``compile`` checked now."""
+    _checked(compile)
     compiled = {}
 
     def program(args, kwargs):

@@ -377,7 +377,6 @@ def value_and_grad(fun: Callable, *, mode: str = "forward", has_aux: bool = Fals
     """
     if mode not in MODES:
         raise ValueError(f"mode must be one of {MODES}, got {mode!r}")
-    compilation.options(compile)  # checks it (one of compilation.COMPILES)
     if mode == "reverse":
         g = jax.value_and_grad(fun, has_aux=has_aux)
     else:

@@ -45,8 +45,7 @@ def test_auto_compile_takes_the_compile_of_the_shortest_predicted_time():
     shortest runs, the quick one between the measured break-evens, the optimised one for long runs and
     where the steps are not known (error-controlled runs); an explicit choice stays. COSTS is the table
     benchmarks/optimise_choice.py measured (its results file, as rounded there), and the fits follow
-    every measured time to within 1.5x (the VM's speed varies by up to 1.5x within an hour, docs/speed.md;
-    the fits' largest deviation in the committed table is 1.3x)."""
+    every measured time to within 1.5x (the VM's speed varies by up to 1.5x within an hour, docs/speed.md)."""
     import json
     import pathlib
 
